@@ -1,0 +1,74 @@
+"""pbvs_redundant: passivity-based dynamic visual feedback control of redundant arms.
+
+The layout follows the data: robot -> extended task space -> camera/estimator ->
+controller -> simulation -> result.
+"""
+
+from .camera import PinholeCamera
+from .controller import ControlOutput, PassivityController
+from .estimator import ExactEstimator, ImageEstimator
+from .exceptions import (
+    CameraError,
+    ConfigError,
+    DivergenceError,
+    GainError,
+    ModelError,
+    PbvsError,
+    SimulationError,
+    SingularityError,
+    StateError,
+)
+from .extended_space import ExtendedTaskSpace, extended_task_space
+from .gains import Gains
+from .obstacles import Wall
+from .result import Result
+from .robot import AXIS_NAMES, Robot, RobotState
+from .se3 import error_vector, make_pose
+from .simulation import Simulation
+from .target import CallableMotion, CircleMotion, LineMotion, StaticMotion
+from .tasks import (
+    CustomObjective,
+    JointLimitObjective,
+    ManipulabilityObjective,
+    PostureObjective,
+    SecondaryObjective,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AXIS_NAMES",
+    "CallableMotion",
+    "CameraError",
+    "CircleMotion",
+    "ConfigError",
+    "ControlOutput",
+    "CustomObjective",
+    "DivergenceError",
+    "ExactEstimator",
+    "ExtendedTaskSpace",
+    "Gains",
+    "GainError",
+    "ImageEstimator",
+    "JointLimitObjective",
+    "LineMotion",
+    "ManipulabilityObjective",
+    "ModelError",
+    "PassivityController",
+    "PbvsError",
+    "PinholeCamera",
+    "PostureObjective",
+    "Result",
+    "Robot",
+    "RobotState",
+    "SecondaryObjective",
+    "Simulation",
+    "SimulationError",
+    "SingularityError",
+    "StateError",
+    "StaticMotion",
+    "Wall",
+    "error_vector",
+    "extended_task_space",
+    "make_pose",
+]

@@ -1,0 +1,43 @@
+"""Exceptions of pbvs_redundant: every error the package raises derives from PbvsError."""
+
+from __future__ import annotations
+
+
+class PbvsError(Exception):
+    """Base class of every exception raised by pbvs_redundant."""
+
+
+class ModelError(PbvsError, ValueError):
+    """A robot model, frame, joint or task-axis choice that cannot be used."""
+
+
+class StateError(PbvsError, ValueError):
+    """A joint configuration or velocity of the wrong size or with non-finite entries."""
+
+
+class GainError(PbvsError, ValueError):
+    """A gain or weight that is not positive definite or has the wrong shape."""
+
+
+class CameraError(PbvsError, ValueError):
+    """Feature points or a camera setup that cannot give a pose estimate."""
+
+
+class ConfigError(PbvsError, ValueError):
+    """An experiment configuration that does not validate (the message names the key path)."""
+
+
+class SimulationError(PbvsError, RuntimeError):
+    """A simulation that had to stop; ``result`` holds the recorded prefix when there is one."""
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
+
+
+class DivergenceError(SimulationError):
+    """The closed loop blew up: non-finite state or runaway energy."""
+
+
+class SingularityError(SimulationError):
+    """The extended Jacobian became too ill-conditioned to invert safely."""

@@ -1,0 +1,82 @@
+"""Bases of the null space of the body Jacobian and their time derivatives (13), (18).
+
+J = J_b (m, n); Z (r, n) is an orthonormal basis of its null space (J Z^T = 0, Z Z^T = I).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "NULL_SPACE_METHODS",
+    "JacobianDecomposition",
+    "align_basis",
+    "decompose",
+    "dynamically_consistent_jacobian",
+    "null_space_basis_rate",
+]
+
+#: The two null-space Jacobians J_n: ``svd`` (J_n = Z) and ``dynamic`` ((Z M Z^T)^-1 Z M).
+NULL_SPACE_METHODS = ("dynamic", "svd")
+
+
+class JacobianDecomposition(NamedTuple):
+    """The SVD of the body Jacobian J (m, n) and what follows from it.
+
+    Attributes:
+        basis: Orthonormal null-space basis Z (r, n), aligned with the previous one.
+        pseudo_inverse: Moore-Penrose inverse J^+ (n, m).
+        singular_values: Singular values of J (m,), descending.
+    """
+
+    basis: np.ndarray
+    pseudo_inverse: np.ndarray
+    singular_values: np.ndarray
+
+
+def align_basis(Z: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """Rotate Z inside the null space onto the closest match of ``previous`` (Procrustes).
+
+    For r = 1 this fixes the sign; for r > 1 it also removes the free rotation an SVD
+    basis has from one step to the next, so the basis moves continuously.
+    """
+    if previous is None or Z.shape[0] == 0:
+        return Z
+    overlap = previous @ Z.T
+    if Z.shape[0] == 1:
+        return Z if overlap[0, 0] >= 0.0 else -Z
+    U, _, Vt = np.linalg.svd(overlap)
+    return (U @ Vt) @ Z
+
+
+def decompose(J: np.ndarray, previous_basis: np.ndarray | None = None) -> JacobianDecomposition:
+    """SVD of J giving Z (kept continuous with ``previous_basis``), J^+ and the singular values."""
+    m = J.shape[0]
+    U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    Z = align_basis(Vt[m:], previous_basis)
+    J_pinv = Vt[:m].T @ (U.T / s[:, None])
+    return JacobianDecomposition(Z, J_pinv, s)
+
+
+def null_space_basis_rate(Z: np.ndarray, J_pinv: np.ndarray, J_dot: np.ndarray) -> np.ndarray:
+    """Z_dot = -Z J_dot^T (J^+)^T (r, n), the rate of a basis that does not spin in the null space."""
+    return -(Z @ J_dot.T) @ J_pinv.T
+
+
+def dynamically_consistent_jacobian(
+    Z: np.ndarray, Z_dot: np.ndarray, M: np.ndarray, M_dot: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """J_n = (Z M Z^T)^-1 Z M and its rate (the decoupled form after (22)).
+
+    Returns (J_n (r, n), J_n_dot (r, n)) with
+    J_n_dot = A^-1 (Z_dot M + Z M_dot - A_dot J_n), A = Z M Z^T.
+    """
+    ZM = Z @ M
+    A = ZM @ Z.T
+    J_n = np.linalg.solve(A, ZM)
+    ZdM = Z_dot @ M
+    A_dot = ZdM @ Z.T + Z @ M_dot @ Z.T + ZM @ Z_dot.T
+    J_n_dot = np.linalg.solve(A, ZdM + Z @ M_dot - A_dot @ J_n)
+    return J_n, J_n_dot

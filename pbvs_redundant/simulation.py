@@ -1,0 +1,336 @@
+"""Closed-loop simulation: plant (19), camera, estimator (5) and the controller, by RK4.
+
+The controller is evaluated at every RK4 stage (continuous-time mode); q advances with
+``pinocchio.integrate`` and the estimate g_bar_co on SE(3) by Runge-Kutta-Munthe-Kaas
+(stage increments in the Lie algebra, corrected by the inverse right Jacobian of exp).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .camera import PinholeCamera
+from .controller import ControlOutput, PassivityController
+from .exceptions import DivergenceError, ModelError, SingularityError, StateError
+from .obstacles import Wall
+from .result import Result
+from .robot import Robot
+from .se3 import error_vector
+from .target import Motion, StaticMotion, check_feature_points
+from .tasks import JointLimitObjective
+
+__all__ = ["Simulation"]
+
+#: Divergence: joint speeds past this [rad/s or m/s] are treated as a blow-up.
+DEFAULT_VELOCITY_LIMIT = 1e3
+#: Divergence: V growing past this factor of (V(0) + supplied energy) is runaway energy.
+DEFAULT_ENERGY_FACTOR = 1e4
+
+
+class Simulation:
+    """One closed-loop run of the dynamic visual feedback system (24) with (31).
+
+    Args:
+        robot: The arm; it is also the plant unless ``plant`` is given.
+        controller: The passivity-based controller (its estimator sees the measurements).
+        camera: The camera model (features are recorded with it).
+        points: Feature points in the object frame (k, 3) [m].
+        q0: Initial configuration (nq,) or joint angles (nv,).
+        object_pose: g_co at t = 0 (camera frame at q0).
+        estimate_pose: g_bar_co at t = 0 (default: ``object_pose``).
+        motion: Target motion in the world (default static).
+        duration: Simulated time [s].
+        dt: Integration step [s].
+        dq0: Initial joint velocity (default zero).
+        disturbance: tau_d(t) -> (n,) [N m], the joint torque disturbance of (19).
+        obstacles: Walls whose signed distance to the arm is recorded.
+        record_every: Record one sample every this many steps (the final state is always recorded).
+        plant: A different model for the plant (e.g. with a payload error), same joints.
+        velocity_limit, energy_factor: Divergence thresholds (see module constants).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        controller: PassivityController,
+        camera: PinholeCamera,
+        points,
+        q0,
+        object_pose: pin.SE3,
+        estimate_pose: pin.SE3 | None = None,
+        motion: Motion | None = None,
+        duration: float = 1.0,
+        dt: float = 1e-3,
+        dq0=None,
+        disturbance: Callable[[float], np.ndarray] | None = None,
+        obstacles: Sequence[Wall] = (),
+        record_every: int = 1,
+        plant: Robot | None = None,
+        velocity_limit: float = DEFAULT_VELOCITY_LIMIT,
+        energy_factor: float = DEFAULT_ENERGY_FACTOR,
+    ):
+        self.robot = robot
+        self.plant = plant or robot
+        if self.plant.nv != robot.nv or self.plant.nq != robot.nq:
+            raise ModelError("the plant model must have the same joints as the controller's model")
+        self.controller = controller
+        self.camera = camera
+        self.points = check_feature_points(points)
+        self.q0 = robot.check_configuration(q0, "q0")
+        self.dq0 = np.zeros(robot.nv) if dq0 is None else robot.check_velocity(dq0, "dq0")
+        self.object_pose = pin.SE3(object_pose)
+        self.estimate_pose = pin.SE3(estimate_pose if estimate_pose is not None else object_pose)
+        self.motion = motion or StaticMotion()
+        duration, dt = float(duration), float(dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise StateError(f"dt must be a positive number of seconds, got {dt}")
+        if not (np.isfinite(duration) and duration > 0):
+            raise StateError(f"duration must be a positive number of seconds, got {duration}")
+        if dt > duration:
+            raise StateError(f"dt = {dt} s is larger than the duration {duration} s")
+        self.duration, self.dt = duration, dt
+        self.steps = int(round(duration / dt))
+        self.disturbance = disturbance
+        self.obstacles = list(obstacles)
+        self.record_every = int(record_every)
+        if self.record_every < 1:
+            raise StateError(f"record_every must be a positive integer, got {record_every}")
+        self.velocity_limit = float(velocity_limit)
+        self.energy_factor = float(energy_factor)
+        camera.check_view(self.object_pose, self.points, "target at t = 0")
+        camera.check_view(self.estimate_pose, self.points, "initial estimate")
+        d_inv = controller.reference_pose.inverse()
+        robot.check_task_plane(error_vector(d_inv * self.object_pose), "the initial target pose (relative to g_d)")
+        robot.check_task_plane(error_vector(d_inv * self.estimate_pose), "the initial estimate (relative to g_d)")
+        self.world_object_pose = robot.camera_pose(self.q0) * self.object_pose
+        self._limits = JointLimitObjective(robot) if _has_limits(robot) else None
+
+    # ------------------------------------------------------------------ one evaluation
+    def _evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
+        robot = self.robot
+        state = robot.update(q, dq)
+        g_wo = self.motion.pose(t, self.world_object_pose)
+        g_co = state.camera_pose.inverse() * g_wo
+        measurement = self.controller.estimator.measure(g_co)
+        out = self.controller.compute(state, measurement, g_bar, commit=commit)
+        tau_d = np.zeros(robot.nv) if self.disturbance is None else np.asarray(self.disturbance(t), float)
+        ddq = self.plant.forward_dynamics(q, dq, out.torque + tau_d)
+        g_ee = g_bar.inverse() * g_co
+        V = out.kinetic_storage + out.control_storage + self.controller.estimation_storage(g_ee)
+        supply = float(out.joint_velocity_error @ tau_d)
+        if not isinstance(self.motion, StaticMotion):
+            V_wo = self.motion.body_velocity(t, self.world_object_pose)
+            supply += self.controller.estimation_supply(g_ee, V_wo)
+        return ddq, out, V, supply, g_co, g_ee, tau_d
+
+    # ------------------------------------------------------------------ the run
+    def run(self, progress: bool | Callable[[int, int], None] = False) -> Result:
+        """Integrate the closed loop; raises SimulationError subclasses with ``.result`` set.
+
+        Args:
+            progress: True for a progress bar on stderr (shown for runs longer than a
+                second), or a callback ``progress(step, steps)``.
+        """
+        self.controller.reset()
+        rec = _Recorder(self, self.steps // self.record_every + 2)
+        h = self.dt
+        model = self.robot.model
+        q, dq, g = self.q0.copy(), self.dq0.copy(), pin.SE3(self.estimate_pose)
+        dissipated = supplied = supplied_abs = 0.0
+        bar = _progress_bar(progress, self.steps)
+        start = time.perf_counter()
+        V0 = None
+        status, message = "complete", ""
+        step = 0
+        try:
+            for step in range(self.steps + 1):
+                t = step * h
+                a1, o1, V, s1, g_co, g_ee, tau_d = self._evaluate(t, q, dq, g, commit=True)
+                if V0 is None:
+                    V0 = V
+                if step % self.record_every == 0 or step == self.steps:
+                    rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, g_ee)
+                self._check(t, dq, V, V0, supplied_abs, o1)
+                if step == self.steps:
+                    break
+                # RK4 on (q, dq) and RKMK4 on g_bar, with the controller at every stage.
+                K1 = o1.estimate_velocity
+                xi2 = 0.5 * h * K1
+                a2, o2, _, s2, *_ = self._evaluate(
+                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq), dq + 0.5 * h * a1,
+                    g * pin.exp6(xi2), commit=False,
+                )
+                dq2 = dq + 0.5 * h * a1
+                K2 = pin.Jlog6(pin.exp6(xi2)) @ o2.estimate_velocity
+                xi3 = 0.5 * h * K2
+                dq3 = dq + 0.5 * h * a2
+                a3, o3, _, s3, *_ = self._evaluate(
+                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq2), dq3,
+                    g * pin.exp6(xi3), commit=False,
+                )
+                K3 = pin.Jlog6(pin.exp6(xi3)) @ o3.estimate_velocity
+                xi4 = h * K3
+                dq4 = dq + h * a3
+                a4, o4, _, s4, *_ = self._evaluate(
+                    t + h, pin.integrate(model, q, h * dq3), dq4, g * pin.exp6(xi4), commit=False,
+                )
+                K4 = pin.Jlog6(pin.exp6(xi4)) @ o4.estimate_velocity
+                q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
+                dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                g = g * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
+                dissipated += (h / 6.0) * (o1.dissipation + 2.0 * o2.dissipation + 2.0 * o3.dissipation + o4.dissipation)
+                supplied += (h / 6.0) * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
+                supplied_abs += (h / 6.0) * (abs(s1) + 2.0 * abs(s2) + 2.0 * abs(s3) + abs(s4))
+                if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(g.homogeneous))):
+                    raise DivergenceError(self._divergence_message(t + h, "the state became non-finite"))
+                if bar is not None:
+                    bar(step + 1)
+        except SingularityError as exc:
+            status, message, error = "singular", f"t = {step * h:.4f} s: {exc}", exc
+        except DivergenceError as exc:
+            status, message, error = "diverged", str(exc), exc
+        except (np.linalg.LinAlgError, FloatingPointError) as exc:
+            status = "diverged"
+            message = self._divergence_message(step * h, f"linear algebra failed ({exc})")
+            error = DivergenceError(message)
+        except KeyboardInterrupt:
+            status, message, error = "interrupted", f"interrupted at t = {step * h:.4f} s", None
+        finally:
+            if bar is not None:
+                bar(None)
+        wall = time.perf_counter() - start
+        result = rec.result(status, message, wall)
+        if status == "complete":
+            return result
+        if status == "interrupted":
+            raise KeyboardInterrupt(message) from None
+        cls = SingularityError if status == "singular" else DivergenceError
+        raise cls(message, result=result) from error
+
+    def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
+        if not np.isfinite(V) or not np.all(np.isfinite(out.torque)):
+            raise DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
+        speed = float(np.max(np.abs(dq)))
+        if speed > self.velocity_limit:
+            raise DivergenceError(
+                self._divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
+            )
+        bound = self.energy_factor * (V0 + supplied_abs) + 1e-9
+        if V > bound:
+            raise DivergenceError(
+                self._divergence_message(t, f"the storage V = {V:.3g} ran away from V(0) = {V0:.3g}")
+            )
+
+    def _divergence_message(self, t: float, what: str) -> str:
+        return (
+            f"simulation diverged at t = {t:.4f} s: {what}; reduce simulation.dt (now {self.dt:g} s) "
+            "or lower the gains (K_xi, K_c, K_e): stiff modes K_xi / eig(M_e) need a small step"
+        )
+
+
+def _has_limits(robot: Robot) -> bool:
+    try:
+        JointLimitObjective(robot)
+    except ModelError:
+        return False
+    return True
+
+
+def _progress_bar(progress, steps):
+    if callable(progress):
+        def report(i):
+            if i is not None:
+                progress(i, steps)
+        return report
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=steps, delay=1.0, unit="step", leave=False, mininterval=0.25)
+    state = {"last": 0}
+
+    def report(i):
+        if i is None:
+            bar.close()
+            return
+        if i - state["last"] >= 100 or i == steps:
+            bar.update(i - state["last"])
+            state["last"] = i
+
+    return report
+
+
+class _Recorder:
+    """Preallocated arrays for the samples of one run."""
+
+    def __init__(self, sim: Simulation, capacity: int):
+        r = sim.robot
+        k = sim.points.shape[0]
+        self.sim = sim
+        self.i = 0
+        z = np.zeros
+        self.a = {
+            "t": z(capacity), "q": z((capacity, r.nq)), "dq": z((capacity, r.nv)), "tau": z((capacity, r.nv)),
+            "e_c": z((capacity, 6)), "e_e": z((capacity, 6)), "e_e_true": z((capacity, 6)),
+            "xi_e": z((capacity, r.nv)), "xnd_dot": z((capacity, r.r)), "xi_n": z((capacity, r.r)),
+            "V": z(capacity), "dissipation": z(capacity), "dissipated": z(capacity),
+            "supply": z(capacity), "supplied": z(capacity), "manipulability": z(capacity),
+            "condition_number": z(capacity), "objective": z(capacity),
+            "g_co": z((capacity, 4, 4)), "g_co_est": z((capacity, 4, 4)),
+            "features": z((capacity, k, 2)), "features_est": z((capacity, k, 2)),
+            "camera_position": z((capacity, 3)),
+        }
+        if sim.obstacles:
+            self.a["min_obstacle_distance"] = z(capacity)
+            self.a["obstacle_distance"] = z((capacity, len(sim.obstacles)))
+        if sim._limits is not None:
+            self.a["joint_limit_distance"] = z(capacity)
+
+    def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, g_ee):
+        a, i, sim = self.a, self.i, self.sim
+        a["t"][i] = t
+        a["q"][i], a["dq"][i], a["tau"][i] = q, dq, out.torque
+        a["e_c"][i], a["e_e"][i], a["e_e_true"][i] = out.control_error, out.estimation_error, error_vector(g_ee)
+        a["xi_e"][i] = out.velocity_error
+        a["xnd_dot"][i], a["xi_n"][i] = out.null_space_velocity, out.null_space_velocity_error
+        a["V"][i], a["dissipation"][i], a["dissipated"][i] = V, out.dissipation, dissipated
+        a["supply"][i], a["supplied"][i] = supply, supplied
+        a["manipulability"][i], a["condition_number"][i] = out.manipulability, out.condition_number
+        a["objective"][i] = out.objective_value
+        a["g_co"][i], a["g_co_est"][i] = g_co.homogeneous, g_bar.homogeneous
+        a["features"][i] = sim.camera.project_pose(g_co, sim.points)
+        a["features_est"][i] = sim.camera.project_pose(g_bar, sim.points)
+        if sim.obstacles or "camera_position" in a:
+            pts = sim.robot.joint_positions(q)
+            a["camera_position"][i] = pts[-1]
+            if sim.obstacles:
+                d = [w.signed_distance(pts) for w in sim.obstacles]
+                a["obstacle_distance"][i] = d
+                a["min_obstacle_distance"][i] = min(d)
+        if sim._limits is not None:
+            a["joint_limit_distance"][i] = sim._limits.limit_distance(q)
+        self.i += 1
+
+    def result(self, status: str, message: str, wall_time: float) -> Result:
+        arrays = {k: v[: self.i].copy() for k, v in self.a.items()}
+        sim = self.sim
+        meta = {
+            "robot": sim.robot.name,
+            "n": sim.robot.n,
+            "m": sim.robot.m,
+            "r": sim.robot.r,
+            "task_axes": list(sim.robot.task_axes),
+            "null_space": sim.controller.null_space,
+            "dt": sim.dt,
+            "duration": sim.duration,
+            "wall_time": wall_time,
+            "joint_names": sim.robot.joint_velocity_names(),
+            "obstacles": [{"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name}
+                          for w in sim.obstacles],
+        }
+        return Result(arrays, meta, status, message)
+

@@ -1,0 +1,44 @@
+"""The interface of a secondary objective: H(q), h = grad H and dh/dt."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..robot import Robot, RobotState
+
+
+class SecondaryObjective:
+    """A performance index H(q) that the null-space motion climbs: xnd_dot = K_2nd J_n grad H.
+
+    Subclasses implement ``value`` and ``gradient``; ``gradient_rate`` defaults to a central
+    difference of the analytic gradient along dq (error ~1e-8), and subclasses with a closed
+    form Hessian override it.
+    """
+
+    name = "objective"
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+
+    def value(self, state: RobotState) -> float:  # pragma: no cover - interface
+        """H(q)."""
+        raise NotImplementedError
+
+    def gradient(self, state: RobotState) -> np.ndarray:  # pragma: no cover - interface
+        """h = grad H (nv,), in the tangent space of the configuration."""
+        raise NotImplementedError
+
+    def gradient_at(self, q: np.ndarray) -> np.ndarray:
+        """grad H at an arbitrary q (off the hot path: used for differences)."""
+        raise NotImplementedError
+
+    def gradient_rate(self, state: RobotState, gradient: np.ndarray) -> np.ndarray:
+        """dh/dt = (d grad H / dq) dq (nv,)."""
+        dq = state.dq
+        speed = float(np.max(np.abs(dq)))
+        if speed == 0.0:
+            return np.zeros_like(dq)
+        eps = 1e-5 / speed
+        qp = self.robot.integrate(state.q, eps * dq)
+        qm = self.robot.integrate(state.q, -eps * dq)
+        return (self.gradient_at(qp) - self.gradient_at(qm)) / (2.0 * eps)
