@@ -33,6 +33,7 @@ class ControlOutput(NamedTuple):
         estimation_error: e_e of (6) as the controller sees it (6,).
         velocity_error: xi_e = x_e_dot - x_ed_dot (n,).
         desired_velocity: x_ed_dot = [u_d; xnd_dot] of (17) (n,).
+        desired_acceleration: x_ed_ddot, its exact time derivative (n,).
         desired_joint_velocity: q_d_dot = J_e^-1 x_ed_dot (n,).
         joint_velocity_error: J_e^-1 xi_e = dq - q_d_dot (n,).
         null_space_velocity: xnd_dot of (18) (r,).
@@ -53,6 +54,7 @@ class ControlOutput(NamedTuple):
     estimation_error: np.ndarray
     velocity_error: np.ndarray
     desired_velocity: np.ndarray
+    desired_acceleration: np.ndarray
     desired_joint_velocity: np.ndarray
     joint_velocity_error: np.ndarray
     null_space_velocity: np.ndarray
@@ -218,6 +220,7 @@ class PassivityController:
             estimation_error=e_e,
             velocity_error=xi,
             desired_velocity=xed,
+            desired_acceleration=xed_dot,
             desired_joint_velocity=qd_dot,
             joint_velocity_error=dq_err,
             null_space_velocity=xnd,

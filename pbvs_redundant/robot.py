@@ -164,7 +164,7 @@ class Robot:
         if load_visuals:
             dirs = list(package_dirs) + [os.path.dirname(os.path.abspath(path))]
             try:
-                visual = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL, dirs)
+                visual = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL, package_dirs=dirs)
             except Exception:  # meshes are optional: the controller never needs them
                 visual = None
         kwargs.setdefault("name", os.path.splitext(os.path.basename(path))[0])
@@ -205,7 +205,10 @@ class Robot:
             models_dir = example_robot_data.getModelPath(subpath)
             path = os.path.join(models_dir, subpath)
             model = pin.buildModelFromUrdf(path, _base_joint_model(base_joint))
-            visual = pin.buildGeomFromUrdf(model, path, pin.GeometryType.VISUAL, [models_dir])
+            share = os.path.dirname(os.path.dirname(models_dir))  # meshes are package://example-robot-data/...
+            visual = pin.buildGeomFromUrdf(
+                model, path, pin.GeometryType.VISUAL, package_dirs=[models_dir, share]
+            )
         kwargs.setdefault("name", robot_name)
         return cls(model, camera_frame, visual_model=visual, source=f"example-robot-data:{robot_name}", **kwargs)
 

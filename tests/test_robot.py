@@ -1,0 +1,120 @@
+import example_robot_data
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pbvs_redundant as pb
+from pbvs_redundant.chains import planar_chain_urdf
+
+from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, random_state
+
+
+def test_planar_arm_dimensions(planar):
+    assert (planar.n, planar.m, planar.r) == (4, 3, 1)
+    assert planar.task_axes == ("vx", "vy", "wz")
+
+
+def test_panda_fingers_locked_keep_mass_and_gravity(panda):
+    full = example_robot_data.load("panda").model
+    full_mass = sum(full.inertias[i].mass for i in range(1, full.njoints))
+    assert panda.n == 7 and panda.r == 0 + 1
+    assert np.isclose(panda.total_mass(), full_mass, rtol=1e-12)
+    q_full = pin.neutral(full)
+    q_full[:7] = PANDA_Q0
+    g_full = pin.computeGeneralizedGravity(full, full.createData(), q_full)[:7]
+    state = panda.update(PANDA_Q0, np.zeros(7))
+    assert np.allclose(state.g, g_full, atol=1e-10)
+    assert np.allclose(panda.model.gravity.linear, [0, 0, -9.81])
+
+
+def test_update_is_consistent(panda):
+    q, dq = random_state(panda, 3)
+    s = panda.update(q, dq)
+    assert np.allclose(s.M, s.M.T) and np.allclose(s.M @ s.M_inv, np.eye(7), atol=1e-10)
+    # nle = C dq + g with the Coriolis matrix Pinocchio computes.
+    nle = pin.nonLinearEffects(panda.model, panda.model.createData(), q, dq)
+    assert np.allclose(s.C @ dq + s.g, nle, atol=1e-10)
+
+
+def test_inertia_rate_is_C_plus_C_transpose(panda):
+    q, dq = random_state(panda, 4)
+    s = panda.update(q, dq)
+    eps = 1e-6
+    Mp = panda.update(pin.integrate(panda.model, q, eps * dq), dq).M
+    Mm = panda.update(pin.integrate(panda.model, q, -eps * dq), dq).M
+    assert np.allclose((Mp - Mm) / (2 * eps), s.C + s.C.T, atol=1e-7)
+
+
+def test_body_jacobian_rate_matches_finite_difference(panda):
+    q, dq = random_state(panda, 5)
+    s = panda.update(q, dq)
+    eps = 1e-6
+    Jp = panda.frame_jacobian(pin.integrate(panda.model, q, eps * dq))
+    Jm = panda.frame_jacobian(pin.integrate(panda.model, q, -eps * dq))
+    assert np.allclose((Jp - Jm) / (2 * eps), s.body_jacobian_6d_rate, atol=1e-8)
+
+
+def test_continuous_joints_nq_differs_from_nv():
+    robot = pb.Robot.from_example_robot_data("kinova", "j2s6s200_end_effector")
+    assert robot.nq != robot.nv and robot.r == 0
+    q = robot.check_configuration(np.zeros(robot.nv))  # angles map onto (cos, sin)
+    assert q.shape == (robot.nq,)
+    assert np.allclose(robot.angles_from_configuration(q), 0.0)
+
+
+def test_rail_base_joint_adds_a_prismatic_joint():
+    robot = pb.Robot.from_example_robot_data(
+        "panda", "panda_hand_tcp", locked_joints=PANDA_FINGERS, base_joint="px"
+    )
+    assert robot.n == 8 and robot.r == 2
+    assert robot.model.joints[1].shortname() == "JointModelPX"
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(camera_frame="nope"), 'camera frame "nope" is not a frame'),
+        (dict(locked_joints=["elbow"]), 'locked joint "elbow" is not a joint'),
+        (dict(task_axes=["vx", "up"]), r"task axes \['up'\] are not in"),
+        (dict(task_axes=["vx", "vy", "wz"]), "drop .* but panda moves the camera along"),
+    ],
+)
+def test_bad_robot_choices_raise_model_error(kwargs, match):
+    args = dict(camera_frame="panda_hand_tcp", locked_joints=PANDA_FINGERS)
+    args.update(kwargs)
+    with pytest.raises(pb.ModelError, match=match):
+        pb.Robot.from_example_robot_data("panda", args.pop("camera_frame"), **args)
+
+
+def test_negative_redundancy_is_refused():
+    with pytest.raises(pb.ModelError, match="r = n - m = -1 < 0"):
+        pb.Robot.from_urdf_string(planar_chain_urdf(2), "camera", task_axes=["vx", "vy", "wz"])
+
+
+def test_unknown_robot_and_missing_urdf():
+    with pytest.raises(pb.ModelError, match="not in example-robot-data; choices"):
+        pb.Robot.from_example_robot_data("pandaa", "x")
+    with pytest.raises(pb.ModelError, match="does not exist"):
+        pb.Robot.from_urdf("/nonexistent/arm.urdf", "camera")
+    with pytest.raises(pb.ModelError, match="does not parse"):
+        pb.Robot.from_urdf_string("<robot name='x'><link", "camera")
+
+
+def test_bad_configurations_raise_state_error(planar):
+    with pytest.raises(pb.StateError, match="q must have 4 entries"):
+        planar.check_configuration([0.0, 1.0])
+    with pytest.raises(pb.StateError, match="non-finite"):
+        planar.check_configuration([0.0, np.nan, 0.0, 0.0])
+    with pytest.raises(pb.StateError, match="dq must have 4 entries"):
+        planar.check_velocity(np.zeros(5))
+
+
+def test_planar_urdf_matches_paper_parameters(planar):
+    model = planar.model
+    masses = [model.inertias[i].mass for i in range(1, model.njoints)]
+    assert np.allclose(masses, [9.5, 9.5, 2.0, 2.0])
+    izz = [model.inertias[i].inertia[2, 2] for i in range(1, model.njoints)]
+    assert np.allclose(izz, [1.147, 1.147, 0.5182, 0.5123])
+    pts = planar.joint_positions(np.zeros(4))
+    assert np.allclose(pts[:, 0], [0.0, 1.0, 2.0, 2.3, 2.3])
+    assert PLANAR_URDF.endswith("planar4.urdf")
