@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from .estimator import ExactEstimator, ImageEstimator
-from .exceptions import ModelError, SingularityError
+from .exceptions import ModelError
 from .extended_space import ExtendedTaskSpace, extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
@@ -160,14 +160,8 @@ class PassivityController:
         u_d6_dot = gains.control * (self._Ad_d_inv_T @ (self._W_c * e_c_dot))
 
         # Extended task space (12)-(16).
-        ext = extended_task_space(state, axes, self.null_space, self._previous_basis)
+        ext = extended_task_space(state, axes, self.null_space, self._previous_basis, self.condition_limit)
         cond = ext.condition_number
-        if not cond <= self.condition_limit:
-            raise SingularityError(
-                f"cond(J_b) = {cond:.3g} exceeds the limit {self.condition_limit:.3g}: the arm is at a "
-                "singular posture where J_e^-1 would give huge torques (use a manipulability "
-                "objective, another start posture, or raise controller.condition_limit)"
-            )
         if commit:
             self._previous_basis = ext.basis
         J_n, J_n_dot = ext.null_space_jacobian, ext.null_space_jacobian_rate

@@ -81,6 +81,7 @@ def extended_task_space(
     axes: np.ndarray,
     method: str = "dynamic",
     previous_basis: np.ndarray | None = None,
+    condition_limit: float = np.inf,
 ) -> ExtendedTaskSpace:
     """Build J_e, J_e^-1 and their rates from one robot update (12)-(16).
 
@@ -89,11 +90,12 @@ def extended_task_space(
         axes: Indices of the task axes in [vx, vy, vz, wx, wy, wz].
         method: ``"dynamic"`` for J_n = (Z M Z^T)^-1 Z M, or ``"svd"`` for J_n = Z.
         previous_basis: Z of the previous step, to keep the basis continuous.
+        condition_limit: Raise SingularityError when cond(J_b) exceeds it.
     """
     J = state.body_jacobian_6d[axes]
     J_dot = state.body_jacobian_6d_rate[axes]
     m, n = J.shape
-    dec = decompose(J, previous_basis)
+    dec = decompose(J, previous_basis, condition_limit)
     Z = dec.basis
     Z_dot = null_space_basis_rate(Z, dec.pseudo_inverse, J_dot)
     if method == "svd":

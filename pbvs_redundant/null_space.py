@@ -9,6 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .exceptions import SingularityError
+
 __all__ = [
     "NULL_SPACE_METHODS",
     "JacobianDecomposition",
@@ -51,10 +53,22 @@ def align_basis(Z: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     return (U @ Vt) @ Z
 
 
-def decompose(J: np.ndarray, previous_basis: np.ndarray | None = None) -> JacobianDecomposition:
-    """SVD of J giving Z (kept continuous with ``previous_basis``), J^+ and the singular values."""
+def decompose(
+    J: np.ndarray, previous_basis: np.ndarray | None = None, condition_limit: float = np.inf
+) -> JacobianDecomposition:
+    """SVD of J giving Z (kept continuous with ``previous_basis``), J^+ and the singular values.
+
+    Raises SingularityError when cond(J) = s_max / s_min exceeds ``condition_limit``.
+    """
     m = J.shape[0]
     U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    if not s[0] <= condition_limit * s[-1]:
+        cond = s[0] / s[-1] if s[-1] > 0 else np.inf
+        raise SingularityError(
+            f"cond(J_b) = {cond:.3g} exceeds the limit {condition_limit:.3g}: the arm is at a "
+            "singular posture where J_e^-1 would give huge torques (use a manipulability "
+            "objective, another start posture, or raise controller.condition_limit)"
+        )
     Z = align_basis(Vt[m:], previous_basis)
     J_pinv = Vt[:m].T @ (U.T / s[:, None])
     return JacobianDecomposition(Z, J_pinv, s)
