@@ -18,6 +18,9 @@ from .tasks import SecondaryObjective
 
 __all__ = ["ControlOutput", "PassivityController"]
 
+#: How grad H enters xnd_dot: through the orthonormal basis Z, or through J_n as printed in (18).
+SECONDARY_DIRECTIONS = ("projected", "paper")
+
 #: Default ceiling on cond(J_b); past it J_e^-1 would turn small errors into huge torques.
 DEFAULT_CONDITION_LIMIT = 1e6
 
@@ -79,6 +82,12 @@ class PassivityController:
         null_space: ``"dynamic"`` (decoupled, the paper's choice) or ``"svd"``.
         objective: Secondary objective H(q), or None.
         secondary_gain: K_2nd of (18).
+        secondary_direction: How the gradient h enters the null-space velocity.
+            ``"projected"`` (default): xnd_dot = K_2nd Z h with the orthonormal basis Z, so the
+            null-space motion Z^T Z h always climbs H (dH/dt = K_2nd |Z h|^2 >= 0). With the
+            ``svd`` null space this is exactly (18). ``"paper"``: xnd_dot = K_2nd J_n h literally;
+            with the ``dynamic`` J_n = (Z M Z^T)^-1 Z M the joint motion is the inertia-weighted
+            projection of h, which need not climb H (on the paper's Sim. I start it descends).
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
     """
 
@@ -92,11 +101,17 @@ class PassivityController:
         objective: SecondaryObjective | None = None,
         secondary_gain: float = 0.0,
         condition_limit: float = DEFAULT_CONDITION_LIMIT,
+        secondary_direction: str = "projected",
     ):
         if null_space not in NULL_SPACE_METHODS:
             raise ModelError(f"null_space {null_space!r} is not one of {list(NULL_SPACE_METHODS)}")
         if gains.velocity.shape != (robot.n,):
             raise ModelError(f"K_xi has {gains.velocity.size} entries for an arm with {robot.n} joints")
+        if secondary_direction not in SECONDARY_DIRECTIONS:
+            raise ModelError(
+                f"secondary_direction {secondary_direction!r} is not one of {list(SECONDARY_DIRECTIONS)}"
+            )
+        self.secondary_direction = secondary_direction
         secondary_gain = float(secondary_gain)
         if not np.isfinite(secondary_gain) or secondary_gain < 0:
             raise ModelError(f"secondary gain K_2nd must be a finite number >= 0, got {secondary_gain}")
@@ -170,8 +185,12 @@ class PassivityController:
         if self.objective is not None and self.secondary_gain != 0.0 and robot.r > 0:
             h = self.objective.gradient(state)
             h_dot = self.objective.gradient_rate(state, h)
-            xnd = self.secondary_gain * (J_n @ h)
-            xnd_dot = self.secondary_gain * (J_n_dot @ h + J_n @ h_dot)
+            if self.secondary_direction == "projected":
+                D, D_dot = ext.basis, ext.basis_rate
+            else:
+                D, D_dot = J_n, J_n_dot
+            xnd = self.secondary_gain * (D @ h)
+            xnd_dot = self.secondary_gain * (D_dot @ h + D @ h_dot)
         else:
             xnd = np.zeros(robot.r)
             xnd_dot = np.zeros(robot.r)

@@ -8,12 +8,15 @@ from conftest import PANDA_Q0, PAPER_K_C, SQUARE, random_state
 import pbvs_redundant as pb
 
 
-def _controller(robot, null_space, objective, gain, estimator="exact", optical="+z"):
+def _controller(robot, null_space, objective, gain, estimator="exact", optical="+z", direction="projected"):
     s = 1.0 if optical == "+z" else -1.0
     cam = pb.PinholeCamera(0.01, optical)
     est = pb.ExactEstimator() if estimator == "exact" else pb.ImageEstimator(cam, SQUARE)
     gains = pb.Gains.create(robot.n, K_xi=20, K_c=PAPER_K_C, K_e=50, W_c=0.1, W_e=1.0)
-    return pb.PassivityController(robot, gains, pb.make_pose([0, 0, s * 0.6]), est, null_space, objective, gain), cam
+    ctrl = pb.PassivityController(
+        robot, gains, pb.make_pose([0, 0, s * 0.6]), est, null_space, objective, gain, secondary_direction=direction
+    )
+    return ctrl, cam
 
 
 def _objectives(robot):
@@ -24,15 +27,15 @@ def _objectives(robot):
     }
 
 
-@pytest.mark.parametrize("estimator", ["exact", "image"])
+@pytest.mark.parametrize("estimator,direction", [("exact", "projected"), ("image", "projected"), ("exact", "paper")])
 @pytest.mark.parametrize("null_space", ["dynamic", "svd"])
 @pytest.mark.parametrize("objective", ["posture", "manipulability", "joint_limits"])
 @pytest.mark.parametrize("robot_name", ["planar", "panda", "chain9"])
-def test_desired_acceleration_matches_finite_difference(robot_name, objective, null_space, estimator, request):
+def test_desired_acceleration_matches_finite_difference(robot_name, objective, null_space, estimator, direction, request):
     """x_ed_ddot is the exact time derivative of x_ed_dot along the closed loop."""
     robot = request.getfixturevalue(robot_name)
     optical = "-z" if robot.m == 3 else "+z"
-    ctrl, cam = _controller(robot, null_space, _objectives(robot)[objective], 2.0, estimator, optical)
+    ctrl, cam = _controller(robot, null_space, _objectives(robot)[objective], 2.0, estimator, optical, direction)
     q, dq = random_state(robot, 40)
     s = 1.0 if optical == "+z" else -1.0
     g_bar = pb.make_pose([0.02, -0.01, s * 0.62], [0, 0, 0.1] if robot.m == 3 else [0.05, -0.03, 0.1])
@@ -106,3 +109,35 @@ def test_singular_posture_stops_with_clear_error(planar):
     with pytest.raises(pb.SingularityError, match=r"cond\(J_b\) = .* exceeds the limit"):
         ctrl.compute(state, pb.make_pose([0, 0, -0.6]), pb.make_pose([0, 0, -0.6]))
     assert PANDA_Q0.shape == (7,)
+
+
+@pytest.mark.parametrize("robot_name", ["planar", "planar6", "panda", "chain9"])
+def test_projected_null_space_motion_climbs_the_objective(robot_name, request):
+    """With xnd_dot = K_2nd Z h the joint motion Z^T xnd_dot has h^T Z^T xnd_dot >= 0 for both bases."""
+    robot = request.getfixturevalue(robot_name)
+    for seed in range(5):
+        q, dq = random_state(robot, 50 + seed)
+        ref, _ = random_state(robot, 80 + seed)
+        objective = pb.PostureObjective(robot, ref)
+        for null_space in ["dynamic", "svd"]:
+            ctrl, _ = _controller(robot, null_space, objective, 1.0)
+            state = robot.update(q, dq)
+            out = ctrl.compute(state, pb.make_pose([0, 0, 0.6]), pb.make_pose([0, 0, 0.6]))
+            h = objective.gradient(state)
+            Z = out.extended.basis
+            assert h @ (Z.T @ out.null_space_velocity) >= 0.0
+            assert np.allclose(out.null_space_velocity, Z @ h)
+
+
+def test_paper_direction_uses_the_null_space_jacobian(planar):
+    objective = pb.PostureObjective(planar, [1.39, -1.57, -0.87, 0.0])
+    ctrl, _ = _controller(planar, "dynamic", objective, 2.0, optical="-z", direction="paper")
+    state = planar.update(np.array([0.35, 0.52, 0.35, 0.0]), np.zeros(4))
+    out = ctrl.compute(state, pb.make_pose([0, 0, -0.6]), pb.make_pose([0, 0, -0.6]))
+    J_n = out.extended.null_space_jacobian
+    assert np.allclose(out.null_space_velocity, 2.0 * J_n @ objective.gradient(state))
+    # On the paper's Sim. I start this inertia-weighted direction lowers H = -|q - q_ref|^2 / 2.
+    h = objective.gradient(state)
+    assert h @ (out.extended.basis.T @ out.null_space_velocity) < 0.0
+    with pytest.raises(pb.ModelError, match="secondary_direction 'x' is not one of"):
+        pb.PassivityController(planar, ctrl.gains, ctrl.reference_pose, ctrl.estimator, secondary_direction="x")
