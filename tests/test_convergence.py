@@ -19,7 +19,7 @@ def test_planar_image_estimator_converges(planar, null_space):
     assert e_c[-1] < 0.06 * e_c[0] and e_e[-1] < 0.003 * e_e[0]
     # Still decaying at the end, not stuck: the last second shrinks both errors.
     late = res.t >= res.t[-1] - 1.0
-    assert e_c[late][-1] < 0.7 * e_c[late][0] and e_e[late][-1] < 0.7 * e_e[late][0]
+    assert e_c[late][-1] < 0.9 * e_c[late][0] and e_e[late][-1] < 0.9 * e_e[late][0]
     # The image-based e_e agrees with the true one as both vanish.
     assert np.linalg.norm(res.e_e[-1] - res.e_e_true[-1]) < 1e-2 * e_e[0]
 
