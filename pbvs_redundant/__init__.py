@@ -1,10 +1,12 @@
 """pbvs_redundant: passivity-based dynamic visual feedback control of redundant arms.
 
 The layout follows the data: robot -> extended task space -> camera/estimator ->
-controller -> simulation -> result.
+controller -> simulation -> result; ``load_config`` / ``simulate`` run one experiment
+described by a YAML file (``docs/configuration.md``).
 """
 
 from .camera import PinholeCamera
+from .config import dump_config, load_config
 from .controller import ControlOutput, PassivityController
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import (
@@ -18,6 +20,7 @@ from .exceptions import (
     SingularityError,
     StateError,
 )
+from .experiment import build_experiment, simulate
 from .extended_space import ExtendedTaskSpace, extended_task_space
 from .gains import Gains
 from .obstacles import Wall
@@ -68,7 +71,11 @@ __all__ = [
     "StateError",
     "StaticMotion",
     "Wall",
+    "build_experiment",
+    "dump_config",
     "error_vector",
     "extended_task_space",
+    "load_config",
     "make_pose",
+    "simulate",
 ]

@@ -1,0 +1,71 @@
+# Simulation I of the paper (Section IV, Figs. 4 and 5): obstacle avoidance.
+#
+# The 4-DOF planar arm tracks a target that moves on a straight line while turning, and
+# uses its one redundant degree of freedom to stay near a posture q_ref taught to keep it
+# away from a wall: xnd_dot = K_2nd J_n (q_ref - q). `pbvs-redundant reproduce` runs this
+# file with secondary.gain = 0 (no null-space motion: the arm hits the wall) and 2.
+#
+# Taken from the paper: the arm, q0, q_ref, the gains K_xi, K_c, K_e, W_c, W_e, the
+# reference p_d = [0 0 -0.81] m with R_d = I, four feature points, a line motion for
+# 0 <= t <= 5 s with 0.5 rad/s rotation about z, then rest; 10 s in total.
+# Chosen here (the paper leaves them open), see the comments at each key:
+# feature points, focal length, line velocity, initial estimate, wall position.
+name: paper_sim1_obstacle
+description: >-
+  Paper Sim. I: obstacle avoidance with the posture objective (K_2nd = 2; run with 0 to
+  see the arm hit the wall).
+robot:
+  urdf: ../urdf/planar4.urdf        # the paper's arm, see urdf/README.md
+  camera_frame: camera
+  task_axes: [vx, vy, wz]           # x-y position and the yaw psi: m = 3, r = 1
+  gravity: [0, 0, -9.81]            # along the joint axes: no gravity torque
+  q0: [0.35, 0.52, 0.35, 0.0]       # [rad], paper
+camera:
+  # Chosen: a 10 mm lens. It only scales the image coordinates; the pose estimate and
+  # the closed loop do not depend on it.
+  focal_length: 0.01
+  optical_axis: -z                  # the camera looks down the world -z axis
+target:
+  # Chosen: four coplanar points on a 0.1 m square (the paper: "four feature points").
+  points: [[0.05, 0.05, 0], [-0.05, 0.05, 0], [-0.05, -0.05, 0], [0.05, -0.05, 0]]
+  # initial_pose omitted: the target starts at the reference pose in the camera frame at
+  # q0, i.e. 0.81 m below the camera, under it.
+  motion:
+    type: line
+    # Chosen: 0.2 m/s along world -y for 5 s, so the target moves 1 m "down" the
+    # workspace, parallel to the wall, from (1.69, 1.39) m to (1.69, 0.39) m; the camera
+    # stays inside the arm's reach (< 2.3 m) all the way.
+    velocity: [0.0, -0.2, 0.0]
+    angular_velocity: [0, 0, 0.5]   # [rad/s], paper
+    duration: 5.0                   # [s], paper: the target stops at t = 5 s
+reference: {position: [0, 0, -0.81], rpy: [0, 0, 0]}   # g_d, paper
+estimator:
+  type: image                       # the linearized image-based estimate of [4]
+  # Chosen: an initial estimate off by 2 cm / -1 cm in the image plane and 0.05 rad in
+  # yaw. It must stay in the task plane: the arm cannot remove errors along vz, wx, wy.
+  initial_pose: {position: [0.02, -0.01, -0.81], rpy: [0, 0, 0.05]}
+controller:
+  nullspace: dynamic                # (J_n M J_n^T)^-1 J_n M: the paper's decoupled choice
+  K_xi: 20                          # K_xi = 20 I_4, paper
+  K_c: [200, 200, 100, 100, 100, 200]   # diag(2, 2, 1, 1, 1, 2) x 100, paper
+  K_e: 50                           # 50 I_6, paper
+  W_c: 0.1                          # 0.1 I_6, paper
+  W_e: 1.0                          # I_6, paper
+secondary:
+  type: posture                     # grad H = q_ref - q, paper
+  gain: 2.0                         # K_2nd, paper (run also with 0)
+  q_ref: [1.39, -1.57, -0.87, 0.0]  # [rad], paper
+  # xnd_dot = K_2nd J_n h literally as (18), with the dynamic J_n. The package default
+  # `projected` (K_2nd Z h, which climbs H locally) keeps this arm on its start branch:
+  # there H is at a local maximum along the self-motion, the arm never folds elbow-up
+  # and joint 3 still reaches x ~ 1.92 m, through the wall. The paper's form reaches q_ref.
+  direction: paper
+obstacles:
+  # Chosen: a vertical wall at x = 1.8 m, free side x < 1.8 m, parallel to the target's
+  # path and 0.11 m beside it. With K_2nd = 0 the wrist (joint 3) swings out to x ~ 1.98 m
+  # from t ~ 2 s on and goes through it; with K_2nd = 2 the arm folds elbow-up towards
+  # q_ref and every joint stays at x <= ~1.71 m. Checked by running both gains.
+  - {type: wall, name: wall, point: [1.8, 0.9, 0.0], normal: [-1.0, 0.0, 0.0], size: [2.2, 0.5]}
+simulation:
+  duration: 10.0                    # [s], paper
+  dt: 0.001                         # [s]

@@ -1,0 +1,287 @@
+"""The command line ``pbvs-redundant``: run, validate and reproduce experiments.
+
+Exit codes: 0 success; 1 a run that stopped early (diverged, singular) or a reproduction
+whose outcomes do not all hold; 2 an input error (bad config, bad YAML, missing file,
+existing output folder), reported on one line of stderr with nothing written; 130 when
+interrupted. ``--debug`` shows the traceback instead.
+
+Each subcommand is one ``_add_<name>(subparsers)`` function that registers its parser and
+sets ``handler``; adding a command (``view RESULT_DIR``) is one more such function in
+``COMMANDS``. ``run`` writes its folder through ``_write_outputs``, where extra outputs
+(``--html``) plug in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+
+from .config import load_config, safe_name
+from .exceptions import PbvsError, SimulationError
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+PROG = "pbvs-redundant"
+EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class InputError(Exception):
+    """A problem with what the user gave, found before anything ran or was written."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit code 2), as for every other input error."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    # SUPPRESS keeps a --debug given before the subcommand from being reset after it.
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show tracebacks instead of one-line errors",
+    )
+
+
+# ---------------------------------------------------------------------------- run
+def _add_run(sub) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run one experiment and write its result folder",
+        description="Run the experiment CONFIG and write DIR/<name>/: result.npz, "
+        "result.json, metrics.json, config.resolved.yaml, figures/*.png.",
+    )
+    p.add_argument("config", metavar="CONFIG", help="experiment YAML file")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default="results",
+        help="parent folder of the result (default: results)",
+    )
+    p.add_argument(
+        "--set",
+        metavar="KEY.PATH=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config value (YAML syntax), e.g. --set simulation.duration=0.5; "
+        "repeatable",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    p.add_argument("--force", action="store_true", help="replace an existing result folder")
+    p.add_argument("--no-figures", action="store_true", help="skip figures/*.png")
+    _add_common(p)
+    p.set_defaults(handler=_cmd_run)
+
+
+def _write_outputs(args, result, robot, directory: str) -> dict:
+    """Everything ``run`` writes into the (staging) result folder."""
+    from .output import write_run
+
+    return write_run(result, directory, robot, figures=not args.no_figures)
+
+
+def _cmd_run(args) -> int:
+    from .experiment import build_experiment
+    from .output import atomic_directory, check_output
+
+    try:
+        config = load_config(args.config, args.overrides)
+        final = os.path.join(args.out, safe_name(config["name"]))
+        check_output(final, args.force)
+        experiment = build_experiment(config)
+    except PbvsError as exc:
+        raise InputError(str(exc)) from exc
+    status, message = EXIT_OK, ""
+    with atomic_directory(final, args.force) as staging:
+        try:
+            result = experiment.run(progress=not args.quiet)
+        except SimulationError as exc:
+            if exc.result is None:
+                raise
+            result, status, message = exc.result, EXIT_FAILED, str(exc)
+        metrics = _write_outputs(args, result, experiment.robot, staging)
+    if status != EXIT_OK:
+        print(
+            f"{PROG}: run stopped early ({result.status}): {message}; partial result in {final}",
+            file=sys.stderr,
+        )
+        return status
+    if not args.quiet:
+        print(
+            f"{final}: {result.status}, {result.t[-1]:g} s in "
+            f"{metrics.get('wall_time', 0.0):.1f} s; "
+            f"final |e_c| = {metrics['final_control_error']:.2e}, "
+            f"|e_e| = {metrics['final_estimation_error']:.2e}"
+            + (
+                f", min obstacle distance {metrics['min_obstacle_distance']:+.4f} m"
+                if "min_obstacle_distance" in metrics
+                else ""
+            )
+        )
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------- validate
+def _add_validate(sub) -> None:
+    p = sub.add_parser(
+        "validate",
+        help="check an experiment file without running it",
+        description="Validate CONFIG and build every object of the run, without running it.",
+    )
+    p.add_argument("config", metavar="CONFIG", help="experiment YAML file")
+    p.add_argument(
+        "--set",
+        metavar="KEY.PATH=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config value (YAML syntax); repeatable",
+    )
+    _add_common(p)
+    p.set_defaults(handler=_cmd_validate)
+
+
+def _cmd_validate(args) -> int:
+    from .experiment import build_experiment
+
+    try:
+        experiment = build_experiment(load_config(args.config, args.overrides))
+    except PbvsError as exc:
+        raise InputError(str(exc)) from exc
+    robot, sim = experiment.robot, experiment.simulation
+    print(
+        f"{args.config}: valid ({experiment.config['name']}: {robot.name}, "
+        f"n = {robot.n}, m = {robot.m}, "
+        f"r = {robot.r}; {sim.steps} steps of {sim.dt:g} s)"
+    )
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------- reproduce
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's simulations and write figures and report.md",
+        description="Run Sim. I (K_2nd = 0, 2) and Sim. II (K_2nd = 0, 50) of Section IV and "
+        "write each run, Figs. 4-7 and report.md with the measured outcomes.",
+    )
+    p.add_argument(
+        "--out", metavar="DIR", default="reproduction", help="output folder (default: reproduction)"
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="shortened runs for a fast look (not the paper's)"
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="parallel runs (default: one per core)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_common(p)
+    p.set_defaults(handler=_cmd_reproduce)
+
+
+def _cmd_reproduce(args) -> int:
+    from .output import check_output
+    from .reproduce import reproduce
+
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs: expected a positive number of processes, got {args.jobs}")
+    try:
+        check_output(args.out, args.force)
+    except PbvsError as exc:
+        raise InputError(str(exc)) from exc
+
+    def log(line):
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    try:
+        rep = reproduce(args.out, quick=args.quick, force=args.force, jobs=args.jobs, log=log)
+    except SimulationError as exc:
+        print(f"{PROG}: a reproduction run stopped early: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    required = [c for c in rep.checks if c.required]
+    failed = [c for c in required if not c.passed]
+    for c in rep.checks:
+        if not c.passed:
+            kind = "required outcome" if c.required else "additional check"
+            print(f"{PROG}: {kind} does not hold: {c.outcome}: {c.measured}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"{os.path.join(rep.directory, 'report.md')}: "
+            f"{len(required) - len(failed)}/{len(required)} required outcomes hold"
+        )
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+#: Subcommand registrars, in --help order.
+COMMANDS = [_add_run, _add_validate, _add_reproduce]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog=PROG,
+        description="Passivity-based dynamic visual feedback control of "
+        "kinematically redundant arms: experiments from YAML files.",
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="show tracebacks instead of one-line errors"
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(
+        dest="command", metavar="COMMAND", required=True, parser_class=_Parser
+    )
+    for register in COMMANDS:
+        register(sub)
+    return parser
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    debug = getattr(args, "debug", False)
+    try:
+        return args.handler(args)
+    except InputError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except PbvsError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # a bug: say so on one line, the traceback with --debug
+        if debug:
+            raise
+        print(
+            f"{PROG}: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with --debug)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,745 @@
+"""One experiment as a YAML file: a validated schema, defaults, overrides and dumping.
+
+``load_config(path)`` reads a file with ``yaml.safe_load``, applies ``--set``-style
+overrides, and returns a plain dict (``ExperimentConfig``) with every default filled in
+and every path made absolute. Validation is idempotent: a loaded config validates to
+itself, so it can be passed around, dumped (``config.resolved.yaml``) and validated again.
+
+Every error is a ``ConfigError`` whose message starts with the key path, for example
+``controller.K_c: expected 6 numbers, got 5``. The full reference is
+``docs/configuration.md``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import yaml
+
+from .exceptions import ConfigError, PbvsError
+
+__all__ = [
+    "ExperimentConfig",
+    "dump_config",
+    "load_config",
+    "parse_override",
+    "safe_name",
+    "validate_config",
+]
+
+#: A validated experiment: a plain dict with the top-level sections below.
+ExperimentConfig = dict
+
+TOP_LEVEL_KEYS = (
+    "name",
+    "description",
+    "robot",
+    "camera",
+    "target",
+    "reference",
+    "estimator",
+    "controller",
+    "secondary",
+    "obstacles",
+    "disturbance",
+    "simulation",
+)
+AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
+BASE_JOINTS = ("px", "py", "pz", "rx", "ry", "rz", "planar", "free_flyer")
+OPTICAL_AXES = ("+z", "-z")
+ESTIMATORS = ("image", "exact")
+NULL_SPACES = ("dynamic", "svd")
+SECONDARY_TYPES = ("none", "posture", "manipulability", "joint_limits")
+SECONDARY_DIRECTIONS = ("projected", "paper")
+MOTION_TYPES = ("static", "line", "circle")
+OBSTACLE_TYPES = ("wall",)
+DISTURBANCE_TYPES = ("none", "constant", "sinusoid", "step")
+
+#: Feature points used when ``target.points`` is omitted: a 0.1 m square [m].
+DEFAULT_POINTS = [[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]]
+
+# PyYAML follows YAML 1.1, where "1e-3" (no dot) is a string, not a float. Numbers written
+# that way are accepted; anything else that is not a number is refused.
+_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+_NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+# ---------------------------------------------------------------------------- primitives
+def _fail(path: str, message: str) -> ConfigError:
+    return ConfigError(f"{path}: {message}")
+
+
+def _describe(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _mapping(value, path: str) -> dict:
+    if not isinstance(value, Mapping):
+        raise _fail(path, f"expected a mapping of keys to values, got {_describe(value)}")
+    for key in value:
+        if not isinstance(key, str):
+            raise _fail(path, f"keys must be text, got {_describe(key)}")
+    return dict(value)
+
+
+def _keys(mapping: dict, path: str, allowed: Sequence[str], required: Sequence[str] = ()) -> None:
+    """Refuse unknown keys and report missing ones, naming the valid choices."""
+    for key in mapping:
+        if key not in allowed:
+            raise _fail(_join(path, key), f"unknown key; valid keys here: {', '.join(allowed)}")
+    for key in required:
+        if key not in mapping or mapping[key] is None:
+            raise _fail(_join(path, key), "required key is missing")
+
+
+def _join(path: str, key) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else str(key)
+
+
+def _number(
+    value,
+    path: str,
+    *,
+    positive: bool = False,
+    nonnegative: bool = False,
+    integer: bool = False,
+    allow_inf: bool = False,
+) -> float | int:
+    if isinstance(value, bool) or value is None:
+        raise _fail(path, f"expected a number, got {_describe(value)}")
+    if isinstance(value, str):
+        if not _FLOAT_TEXT.match(value.strip()):
+            raise _fail(path, f"expected a number, got {_describe(value)}")
+        value = float(value)
+    if not isinstance(value, (int, float)):
+        raise _fail(path, f"expected a number, got {_describe(value)}")
+    value = float(value) if not isinstance(value, int) else value
+    if isinstance(value, float) and math.isnan(value):
+        raise _fail(path, "expected a finite number, got NaN")
+    if isinstance(value, float) and math.isinf(value) and not allow_inf:
+        raise _fail(path, f"expected a finite number, got {value}")
+    if integer:
+        if isinstance(value, float) and not value.is_integer():
+            raise _fail(path, f"expected an integer, got {value}")
+        value = int(value)
+    if positive and not value > 0:
+        raise _fail(path, f"expected a positive number, got {value}")
+    if nonnegative and not value >= 0:
+        raise _fail(path, f"expected a number >= 0, got {value}")
+    return value if integer else float(value)
+
+
+def _vector(
+    value,
+    path: str,
+    size: int | None = None,
+    *,
+    scalar: bool = False,
+    positive: bool = False,
+    nonnegative: bool = False,
+    what: str = "numbers",
+) -> float | list[float]:
+    """A list of ``size`` finite numbers (or one number when ``scalar``)."""
+    if scalar and not isinstance(value, (list, tuple)):
+        return _number(value, path, positive=positive, nonnegative=nonnegative)
+    if not isinstance(value, (list, tuple)):
+        expect = f"a number or a list of {size} {what}" if scalar else _count(size, what)
+        raise _fail(path, f"expected {expect}, got {_describe(value)}")
+    if size is not None and len(value) != size:
+        raise _fail(path, f"expected {size} {what}, got {len(value)}")
+    return [
+        _number(v, _join(path, i), positive=positive, nonnegative=nonnegative)
+        for i, v in enumerate(value)
+    ]
+
+
+def _count(size, what):
+    return f"a list of {what}" if size is None else f"{size} {what}"
+
+
+def _text(value, path: str, choices: Sequence[str] | None = None) -> str:
+    if not isinstance(value, str):
+        raise _fail(path, f"expected text, got {_describe(value)}")
+    if choices is not None and value not in choices:
+        raise _fail(path, f"{value!r} is not one of {', '.join(choices)}")
+    return value
+
+
+def _flag(value, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise _fail(path, f"expected true or false, got {_describe(value)}")
+    return value
+
+
+def _optional(mapping: dict, key: str, default, check: Callable[[Any, str], Any], path: str):
+    """mapping[key] checked, or ``default`` when absent or null."""
+    value = mapping.get(key)
+    if value is None:
+        return copy.deepcopy(default)
+    return check(value, _join(path, key))
+
+
+def _pose(value, path: str) -> dict:
+    pose = _mapping(value, path)
+    _keys(pose, path, ("position", "rpy"), required=("position",))
+    return {
+        "position": _vector(pose["position"], _join(path, "position"), 3),
+        "rpy": _optional(pose, "rpy", [0.0, 0.0, 0.0], lambda v, p: _vector(v, p, 3), path),
+    }
+
+
+def _text_list(value, path: str) -> list[str]:
+    if not isinstance(value, (list, tuple)):
+        raise _fail(path, f"expected a list of names, got {_describe(value)}")
+    return [_text(v, _join(path, i)) for i, v in enumerate(value)]
+
+
+# ---------------------------------------------------------------------------- sections
+def _robot(raw, path: str, base_dir: str) -> dict:
+    robot = _mapping(raw, path)
+    _keys(
+        robot,
+        path,
+        (
+            "urdf",
+            "example_robot_data",
+            "camera_frame",
+            "base_joint",
+            "locked_joints",
+            "task_axes",
+            "gravity",
+            "q0",
+            "dq0",
+        ),
+        required=("camera_frame", "q0"),
+    )
+    has_urdf = robot.get("urdf") is not None
+    has_erd = robot.get("example_robot_data") is not None
+    if has_urdf == has_erd:
+        raise _fail(path, "give exactly one of urdf (a file) or example_robot_data (a robot name)")
+    out: dict[str, Any] = {}
+    if has_urdf:
+        urdf = _text(robot["urdf"], _join(path, "urdf"))
+        urdf = os.path.normpath(os.path.join(base_dir, os.path.expanduser(urdf)))
+        if not os.path.isfile(urdf):
+            raise _fail(_join(path, "urdf"), f"file {urdf!r} does not exist")
+        out["urdf"] = urdf
+    else:
+        out["example_robot_data"] = _text(
+            robot["example_robot_data"], _join(path, "example_robot_data")
+        )
+    out["camera_frame"] = _text(robot["camera_frame"], _join(path, "camera_frame"))
+    out["base_joint"] = _optional(
+        robot, "base_joint", None, lambda v, p: _text(v, p, BASE_JOINTS), path
+    )
+    out["locked_joints"] = _optional(robot, "locked_joints", [], _text_list, path)
+    axes = _optional(robot, "task_axes", list(AXES), _text_list, path)
+    for i, axis in enumerate(axes):
+        _text(axis, _join(_join(path, "task_axes"), i), AXES)
+    if len(set(axes)) != len(axes) or not axes:
+        raise _fail(
+            _join(path, "task_axes"), f"expected distinct axes among {', '.join(AXES)}, got {axes}"
+        )
+    out["task_axes"] = [a for a in AXES if a in axes]
+    out["gravity"] = _optional(
+        robot, "gravity", [0.0, 0.0, -9.81], lambda v, p: _vector(v, p, 3), path
+    )
+    out["q0"] = _vector(robot["q0"], _join(path, "q0"))
+    out["dq0"] = _optional(robot, "dq0", None, lambda v, p: _vector(v, p), path)
+    return out
+
+
+def _camera(raw, path: str) -> dict:
+    camera = _mapping(raw, path)
+    _keys(camera, path, ("focal_length", "optical_axis", "image_size"))
+    return {
+        "focal_length": _optional(
+            camera, "focal_length", 0.01, lambda v, p: _number(v, p, positive=True), path
+        ),
+        "optical_axis": _optional(
+            camera, "optical_axis", "+z", lambda v, p: _text(v, p, OPTICAL_AXES), path
+        ),
+        "image_size": _optional(
+            camera, "image_size", None, lambda v, p: _vector(v, p, 2, positive=True), path
+        ),
+    }
+
+
+def _points(value, path: str) -> list[list[float]]:
+    if not isinstance(value, (list, tuple)) or len(value) < 4:
+        n = len(value) if isinstance(value, (list, tuple)) else _describe(value)
+        raise _fail(path, f"expected a list of at least 4 points [x, y, z], got {n}")
+    return [_vector(p, _join(path, i), 3) for i, p in enumerate(value)]
+
+
+def _duration(value, path: str):
+    return _number(value, path, positive=True)
+
+
+def _motion(raw, path: str) -> dict:
+    motion = _mapping(raw, path)
+    kind = _text(motion.get("type", "static"), _join(path, "type"), MOTION_TYPES)
+    vec3 = lambda v, p: _vector(v, p, 3)  # noqa: E731
+    if kind == "static":
+        _keys(motion, path, ("type",))
+        return {"type": "static"}
+    if kind == "line":
+        _keys(
+            motion,
+            path,
+            ("type", "velocity", "angular_velocity", "duration"),
+            required=("velocity",),
+        )
+        return {
+            "type": "line",
+            "velocity": vec3(motion["velocity"], _join(path, "velocity")),
+            "angular_velocity": _optional(motion, "angular_velocity", [0.0, 0.0, 0.0], vec3, path),
+            "duration": _optional(motion, "duration", None, _duration, path),
+        }
+    _keys(
+        motion,
+        path,
+        ("type", "radius", "angular_rate", "axis", "start_direction", "spin", "duration"),
+        required=("radius", "angular_rate"),
+    )
+    out = {
+        "type": "circle",
+        "radius": _number(motion["radius"], _join(path, "radius"), positive=True),
+        "angular_rate": _number(motion["angular_rate"], _join(path, "angular_rate")),
+        "axis": _optional(motion, "axis", [0.0, 0.0, 1.0], vec3, path),
+        "start_direction": _optional(motion, "start_direction", None, vec3, path),
+        "spin": _optional(motion, "spin", [0.0, 0.0, 0.0], vec3, path),
+        "duration": _optional(motion, "duration", None, _duration, path),
+    }
+    if sum(a * a for a in out["axis"]) == 0.0:
+        raise _fail(_join(path, "axis"), "expected a nonzero vector")
+    return out
+
+
+def _target(raw, path: str, reference: dict) -> dict:
+    target = _mapping(raw, path)
+    _keys(target, path, ("points", "initial_pose", "motion"))
+    return {
+        "points": _optional(target, "points", DEFAULT_POINTS, _points, path),
+        "initial_pose": _optional(target, "initial_pose", reference, _pose, path),
+        "motion": _optional(target, "motion", {"type": "static"}, _motion, path),
+    }
+
+
+def _estimator(raw, path: str, initial: dict) -> dict:
+    est = _mapping(raw, path)
+    _keys(est, path, ("type", "iterations", "initial_pose"))
+    return {
+        "type": _optional(est, "type", "image", lambda v, p: _text(v, p, ESTIMATORS), path),
+        "iterations": _optional(
+            est, "iterations", 0, lambda v, p: _number(v, p, integer=True, nonnegative=True), path
+        ),
+        "initial_pose": _optional(est, "initial_pose", initial, _pose, path),
+    }
+
+
+def _controller(raw, path: str) -> dict:
+    ctrl = _mapping(raw, path)
+    _keys(
+        ctrl,
+        path,
+        (
+            "nullspace",
+            "K_xi",
+            "K_c",
+            "K_e",
+            "W_c",
+            "W_e",
+            "inertia_shaped_damping",
+            "condition_limit",
+        ),
+    )
+
+    def gain(size):
+        return lambda v, p: _vector(v, p, size, scalar=True, positive=True)
+
+    out = {
+        "nullspace": _optional(
+            ctrl, "nullspace", "dynamic", lambda v, p: _text(v, p, NULL_SPACES), path
+        ),
+        # K_xi's length is checked against the robot in _check_against_robot.
+        "K_xi": _optional(ctrl, "K_xi", 20.0, gain(None), path),
+        "K_c": _optional(ctrl, "K_c", 100.0, gain(6), path),
+        "K_e": _optional(ctrl, "K_e", 50.0, gain(6), path),
+        "W_c": _optional(ctrl, "W_c", 0.1, gain(2), path),
+        "W_e": _optional(ctrl, "W_e", 1.0, gain(2), path),
+        "inertia_shaped_damping": _optional(ctrl, "inertia_shaped_damping", False, _flag, path),
+        "condition_limit": _optional(
+            ctrl, "condition_limit", 1e6, lambda v, p: _number(v, p, positive=True), path
+        ),
+    }
+    if out["inertia_shaped_damping"] and isinstance(out["K_xi"], list):
+        raise _fail(_join(path, "K_xi"), "inertia_shaped_damping takes one scalar k (K_xi = k M_e)")
+    return out
+
+
+def _secondary(raw, path: str) -> dict:
+    sec = _mapping(raw, path)
+    kind = _text(sec.get("type", "none"), _join(path, "type"), SECONDARY_TYPES)
+    extra = {"posture": ("q_ref",), "joint_limits": ("margin",)}.get(kind, ())
+    # K_2nd = 0 is allowed: it is the paper's run without null-space motion.
+    if kind == "none":
+        _keys(sec, path, ("type", "gain"))
+        gain = _optional(sec, "gain", 0.0, lambda v, p: _number(v, p, nonnegative=True), path)
+        return {"type": "none", "gain": gain}
+    _keys(
+        sec,
+        path,
+        ("type", "gain", "direction", *extra),
+        required=("gain", *extra[:1]) if kind == "posture" else ("gain",),
+    )
+    out = {
+        "type": kind,
+        "gain": _number(sec["gain"], _join(path, "gain"), nonnegative=True),
+        "direction": _optional(
+            sec, "direction", "projected", lambda v, p: _text(v, p, SECONDARY_DIRECTIONS), path
+        ),
+    }
+    if kind == "posture":
+        out["q_ref"] = _vector(sec["q_ref"], _join(path, "q_ref"))
+    if kind == "joint_limits":
+        margin = _optional(sec, "margin", 0.1, lambda v, p: _number(v, p, positive=True), path)
+        if margin > 0.5:
+            raise _fail(
+                _join(path, "margin"),
+                f"expected a fraction of the joint range in (0, 0.5], got {margin}",
+            )
+        out["margin"] = margin
+    return out
+
+
+def _obstacles(raw, path: str) -> list[dict]:
+    if not isinstance(raw, (list, tuple)):
+        raise _fail(path, f"expected a list of obstacles, got {_describe(raw)}")
+    out = []
+    for i, item in enumerate(raw):
+        p = _join(path, i)
+        obs = _mapping(item, p)
+        _text(obs.get("type", "wall"), _join(p, "type"), OBSTACLE_TYPES)
+        _keys(obs, p, ("type", "point", "normal", "name", "size"), required=("point", "normal"))
+        normal = _vector(obs["normal"], _join(p, "normal"), 3)
+        if sum(a * a for a in normal) == 0.0:
+            raise _fail(_join(p, "normal"), "expected a nonzero vector")
+        out.append(
+            {
+                "type": "wall",
+                "point": _vector(obs["point"], _join(p, "point"), 3),
+                "normal": normal,
+                "name": _optional(obs, "name", f"wall{i}" if len(raw) > 1 else "wall", _text, p),
+                "size": _optional(
+                    obs, "size", [2.0, 2.0], lambda v, q: _vector(v, q, 2, positive=True), p
+                ),
+            }
+        )
+    names = [o["name"] for o in out]
+    if len(set(names)) != len(names):
+        raise _fail(path, f"obstacle names must be distinct, got {names}")
+    return out
+
+
+def _disturbance(raw, path: str) -> dict:
+    dist = _mapping(raw, path)
+    kind = _text(dist.get("type", "none"), _join(path, "type"), DISTURBANCE_TYPES)
+    if kind == "none":
+        _keys(dist, path, ("type",))
+        return {"type": "none"}
+    allowed = ("type", "amplitude", "start", "end") + (
+        ("frequency", "phase") if kind == "sinusoid" else ()
+    )
+    required = (
+        ("amplitude", "frequency")
+        if kind == "sinusoid"
+        else ("amplitude", "start")
+        if kind == "step"
+        else ("amplitude",)
+    )
+    _keys(dist, path, allowed, required=required)
+    out = {
+        "type": kind,
+        # Length n is checked against the robot in _check_against_robot.
+        "amplitude": _vector(dist["amplitude"], _join(path, "amplitude"), None, scalar=True),
+        "start": _optional(dist, "start", 0.0, lambda v, p: _number(v, p, nonnegative=True), path),
+        "end": _optional(dist, "end", None, lambda v, p: _number(v, p, positive=True), path),
+    }
+    if kind == "sinusoid":
+        out["frequency"] = _number(dist["frequency"], _join(path, "frequency"), positive=True)
+        out["phase"] = _optional(dist, "phase", 0.0, _number, path)
+    if out["end"] is not None and out["end"] <= out["start"]:
+        raise _fail(
+            _join(path, "end"), f"expected a time after start = {out['start']} s, got {out['end']}"
+        )
+    return out
+
+
+def _simulation(raw, path: str) -> dict:
+    sim = _mapping(raw, path)
+    _keys(sim, path, ("duration", "dt", "record_every"))
+    out = {
+        "duration": _optional(
+            sim, "duration", 1.0, lambda v, p: _number(v, p, positive=True), path
+        ),
+        "dt": _optional(sim, "dt", 1e-3, lambda v, p: _number(v, p, positive=True), path),
+        "record_every": _optional(
+            sim, "record_every", 1, lambda v, p: _number(v, p, integer=True, positive=True), path
+        ),
+    }
+    if out["dt"] > out["duration"]:
+        raise _fail(
+            _join(path, "dt"),
+            f"the step {out['dt']} s is longer than the duration {out['duration']} s",
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------- robot checks
+def _check_against_robot(cfg: dict) -> None:
+    """Checks that need the robot model: q0, dq0, K_xi, q_ref and disturbance sizes."""
+    from .experiment import build_robot
+
+    robot = build_robot(cfg)
+    nq, nv = robot.nq, robot.nv
+    sizes = f"{nq} numbers" if nq == nv else f"{nq} configuration entries or {nv} joint angles"
+
+    def check_q(key_path, value):
+        if len(value) not in (nq, nv):
+            raise _fail(key_path, f"expected {sizes} for {robot.name}, got {len(value)}")
+
+    check_q("robot.q0", cfg["robot"]["q0"])
+    if cfg["robot"]["dq0"] is None:
+        cfg["robot"]["dq0"] = [0.0] * nv
+    elif len(cfg["robot"]["dq0"]) != nv:
+        raise _fail(
+            "robot.dq0", f"expected {nv} numbers for {robot.name}, got {len(cfg['robot']['dq0'])}"
+        )
+    k_xi = cfg["controller"]["K_xi"]
+    if isinstance(k_xi, list) and len(k_xi) != nv:
+        raise _fail(
+            "controller.K_xi",
+            f"expected a number or {nv} numbers for {robot.name}, got {len(k_xi)}",
+        )
+    sec = cfg["secondary"]
+    if sec["type"] == "posture":
+        check_q("secondary.q_ref", sec["q_ref"])
+    if sec["type"] != "none" and sec["gain"] > 0 and robot.r == 0:
+        raise _fail(
+            "secondary.gain", f"{robot.name} has no redundancy (r = 0) for a secondary objective"
+        )
+    dist = cfg["disturbance"]
+    if (
+        dist["type"] != "none"
+        and isinstance(dist["amplitude"], list)
+        and len(dist["amplitude"]) != nv
+    ):
+        raise _fail(
+            "disturbance.amplitude",
+            f"expected a number or {nv} numbers for {robot.name}, got {len(dist['amplitude'])}",
+        )
+
+
+# ---------------------------------------------------------------------------- public API
+def validate_config(
+    raw, base_dir: str | os.PathLike | None = None, *, check_robot: bool = True
+) -> ExperimentConfig:
+    """A validated copy of ``raw`` with defaults filled in and paths made absolute.
+
+    Args:
+        raw: The parsed YAML mapping.
+        base_dir: Folder that relative paths (``robot.urdf``) are relative to; default cwd.
+        check_robot: Load the robot model to check q0, dq0, K_xi, q_ref against it.
+    """
+    base_dir = os.path.abspath(os.fspath(base_dir) if base_dir is not None else os.getcwd())
+    top = _mapping(raw, "config")
+    for key in top:
+        if key not in TOP_LEVEL_KEYS:
+            raise _fail(key, f"unknown key; valid top-level keys: {', '.join(TOP_LEVEL_KEYS)}")
+    for key in ("robot", "reference"):
+        if top.get(key) is None:
+            raise _fail(key, "required key is missing")
+    cfg: dict[str, Any] = {}
+    cfg["name"] = _optional(top, "name", "experiment", _text, "")
+    cfg["description"] = _optional(top, "description", "", _text, "")
+    cfg["robot"] = _robot(top["robot"], "robot", base_dir)
+    cfg["camera"] = _camera(top.get("camera") or {}, "camera")
+    cfg["reference"] = _pose(top["reference"], "reference")
+    cfg["target"] = _target(top.get("target") or {}, "target", cfg["reference"])
+    cfg["estimator"] = _estimator(
+        top.get("estimator") or {}, "estimator", cfg["target"]["initial_pose"]
+    )
+    cfg["controller"] = _controller(top.get("controller") or {}, "controller")
+    cfg["secondary"] = _secondary(top.get("secondary") or {}, "secondary")
+    cfg["obstacles"] = _obstacles(top.get("obstacles") or [], "obstacles")
+    cfg["disturbance"] = _disturbance(top.get("disturbance") or {}, "disturbance")
+    cfg["simulation"] = _simulation(top.get("simulation") or {}, "simulation")
+    if check_robot:
+        _check_against_robot(cfg)
+    return cfg
+
+
+def parse_override(text: str) -> tuple[list[str | int], Any]:
+    """``"a.b.0.c=value"`` as (["a", "b", 0, "c"], value); the value is read as YAML."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text}: expected key.path=value")
+    key, _, value = text.partition("=")
+    key = key.strip()
+    parts: list[str | int] = []
+    for part in key.split("."):
+        if not part:
+            raise ConfigError(f"--set {text}: empty key in the path {key!r}")
+        parts.append(int(part) if part.isdigit() else part)
+    if isinstance(parts[0], int):
+        raise ConfigError(f"--set {text}: the path must start with a key name")
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(
+            f"--set {text}: the value does not parse as YAML ({_yaml_problem(exc)})"
+        ) from None
+    return parts, parsed
+
+
+def apply_overrides(raw: dict, overrides: Iterable[str] | None) -> dict:
+    """A copy of ``raw`` with each ``key.path=value`` set (intermediate mappings created)."""
+    out = copy.deepcopy(raw)
+    for text in overrides or ():
+        parts, value = parse_override(text)
+        node: Any = out
+        for depth, part in enumerate(parts[:-1]):
+            where = ".".join(str(p) for p in parts[: depth + 1])
+            if isinstance(part, int):
+                if not isinstance(node, list) or not -len(node) <= part < len(node):
+                    raise ConfigError(f"--set {text}: {where} is not an existing list index")
+                node = node[part]
+                continue
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {text}: {where} is not inside a mapping")
+            if not isinstance(node.get(part), (dict, list)):
+                node[part] = {}
+            node = node[part]
+        last = parts[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or not -len(node) <= last < len(node):
+                raise ConfigError(f"--set {text}: {parts} is not an existing list index")
+        elif not isinstance(node, dict):
+            raise ConfigError(
+                f"--set {text}: {'.'.join(str(p) for p in parts[:-1])} is not a mapping"
+            )
+        node[last] = value
+    return out
+
+
+def read_yaml(path: str | os.PathLike) -> dict:
+    """The mapping in a YAML file (``yaml.safe_load``), or a one-line ConfigError."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            raw = yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({_yaml_problem(exc)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc})") from None
+    if raw is None:
+        raise ConfigError(f"{path}: the file is empty")
+    if not isinstance(raw, dict):
+        raise ConfigError(
+            f"{path}: expected a mapping of sections at the top level, got {type(raw).__name__}"
+        )
+    return raw
+
+
+def load_config(
+    path: str | os.PathLike, overrides: Iterable[str] | None = None, *, check_robot: bool = True
+) -> ExperimentConfig:
+    """Read, override and validate one experiment file.
+
+    Args:
+        path: The YAML file; relative paths inside it are relative to its folder.
+        overrides: ``"key.path=value"`` strings (values parsed as YAML), applied before
+            validation, e.g. ``["simulation.duration=0.5", "secondary.gain=0"]``.
+        check_robot: Load the robot model to check sizes against it.
+
+    Returns:
+        The validated config: a plain dict, defaults filled in. ``name`` defaults to the
+        file name without extension.
+    """
+    path = os.fspath(path)
+    raw = read_yaml(path)
+    raw.setdefault("name", os.path.splitext(os.path.basename(path))[0])
+    raw = apply_overrides(raw, overrides)
+    return validate_config(raw, os.path.dirname(os.path.abspath(path)), check_robot=check_robot)
+
+
+def as_config(config, overrides: Iterable[str] | None = None) -> ExperimentConfig:
+    """A validated config from a path, a raw mapping or an already validated config."""
+    if isinstance(config, (str, os.PathLike)):
+        return load_config(config, overrides)
+    if isinstance(config, Mapping):
+        return validate_config(apply_overrides(dict(config), overrides))
+    raise ConfigError(f"config: expected a file path or a mapping, got {type(config).__name__}")
+
+
+def dump_config(config: ExperimentConfig, path: str | os.PathLike | None = None) -> str:
+    """The config as YAML text (``config.resolved.yaml``); written to ``path`` if given."""
+    text = yaml.safe_dump(_plain(config), sort_keys=False, default_flow_style=None, width=100)
+    if path is not None:
+        with open(os.fspath(path), "w", encoding="utf-8") as fh:
+            fh.write(text)
+    return text
+
+
+def safe_name(name: str) -> str:
+    """``name`` reduced to a single safe folder name (letters, digits, ``_ . -``)."""
+    cleaned = _NAME_CHARS.sub("_", str(name)).strip("._-")
+    return cleaned[:100] or "experiment"
+
+
+def _plain(value):
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "item"):  # numpy scalars
+        return value.item()
+    return value
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    if mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return problem
+
+
+def wrap_errors(path: str):
+    """Context manager: re-raise a non-config PbvsError as a ConfigError under ``path``."""
+    return _Wrap(path)
+
+
+class _Wrap:
+    def __init__(self, path: str):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc is None or not isinstance(exc, PbvsError):
+            return False
+        if isinstance(exc, ConfigError) and str(exc).startswith(self.path):
+            return False
+        raise ConfigError(f"{self.path}: {exc}") from exc

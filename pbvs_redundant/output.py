@@ -1,0 +1,109 @@
+"""Result folders on disk: written in a hidden sibling folder and renamed when complete.
+
+A folder that exists under its final name is always complete; a crash leaves only a
+``.<name>.partial-*`` sibling behind. An existing folder is replaced only with ``force``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+
+from .config import dump_config
+from .exceptions import PbvsError
+from .result import Result
+
+__all__ = ["OutputExistsError", "atomic_directory", "check_output", "write_run"]
+
+
+class OutputExistsError(PbvsError, FileExistsError):
+    """The output folder exists and ``--force`` was not given."""
+
+
+def check_output(final: str | os.PathLike, force: bool = False) -> str:
+    """The absolute path of ``final``, or OutputExistsError if it exists and not ``force``."""
+    final = os.path.abspath(os.fspath(final))
+    if os.path.exists(final) and not force:
+        raise OutputExistsError(f"{final}: the output folder exists; use --force to replace it")
+    if os.path.exists(final) and not os.path.isdir(final):
+        raise OutputExistsError(f"{final}: exists and is not a folder")
+    return final
+
+
+@contextmanager
+def atomic_directory(final: str | os.PathLike, force: bool = False):
+    """Yield a fresh staging folder; on success it becomes ``final`` (replacing it if ``force``).
+
+    On an exception the staging folder is removed and ``final`` is left as it was.
+    """
+    final = check_output(final, force)
+    parent = os.path.dirname(final)
+    os.makedirs(parent, exist_ok=True)
+    staging = tempfile.mkdtemp(prefix=f".{os.path.basename(final)}.partial-", dir=parent)
+    os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary folders
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    old = None
+    if os.path.exists(final):
+        old = tempfile.mkdtemp(prefix=f".{os.path.basename(final)}.old-", dir=parent)
+        os.rmdir(old)
+        os.replace(final, old)
+    os.replace(staging, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def write_run(result: Result, directory: str, robot=None, figures: bool = True) -> dict:
+    """Write one run into ``directory``: result.npz/.json, metrics.json, config.resolved.yaml,
+    figures/.
+
+    Returns the metrics written.
+    """
+    os.makedirs(directory, exist_ok=True)
+    result.save(directory)
+    metrics = _json_safe(result.metrics(after=_after_motion(result)))
+    metrics["name"] = result.metadata.get("name", "")
+    with open(os.path.join(directory, "metrics.json"), "w", encoding="utf-8") as fh:
+        json.dump(metrics, fh, indent=2)
+        fh.write("\n")
+    config = result.metadata.get("config")
+    if config is not None:
+        dump_config(config, os.path.join(directory, "config.resolved.yaml"))
+    if figures:
+        from .plots import run_figures
+
+        run_figures(result, os.path.join(directory, "figures"), robot)
+    return metrics
+
+
+def _after_motion(result: Result):
+    """The time the target stops, for the metric ``max_control_error_after_<t>s``."""
+    config = result.metadata.get("config") or {}
+    motion = (config.get("target") or {}).get("motion") or {}
+    duration = motion.get("duration")
+    if duration is not None and duration < result["t"][-1]:
+        return float(duration)
+    return None
