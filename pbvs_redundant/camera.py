@@ -8,9 +8,25 @@ import pinocchio as pin
 from .exceptions import CameraError
 from .se3 import skew
 
-__all__ = ["OPTICAL_AXES", "PinholeCamera"]
+__all__ = ["OPTICAL_AXES", "FeaturePoints", "PinholeCamera"]
 
 OPTICAL_AXES = ("+z", "-z")
+
+
+class FeaturePoints:
+    """Feature points (k, 3) with what the hot path reuses: homogeneous rows and -p_i^.
+
+    Attributes:
+        points: The points (k, 3) [m].
+        homogeneous: Rows [p_i, 1] (k, 4): p_c = homogeneous @ H_co[:3].T in one product.
+        minus_skew: -p_i^ (k, 3, 3).
+    """
+
+    def __init__(self, points: np.ndarray):
+        self.points = np.asarray(points, dtype=float)
+        self.k = self.points.shape[0]
+        self.homogeneous = np.hstack([self.points, np.ones((self.k, 1))])
+        self.minus_skew = -np.array([skew(p) for p in self.points]).reshape(self.k, 3, 3)
 
 
 class PinholeCamera:
@@ -51,22 +67,29 @@ class PinholeCamera:
 
     def project_pose(self, cMo: pin.SE3, points_object: np.ndarray) -> np.ndarray:
         """Image coordinates (k, 2) of object points (k, 3) for the object pose g_co."""
-        return self.project(points_object @ cMo.rotation.T + cMo.translation)
+        H = cMo.homogeneous
+        return self.project(points_object @ H[:3, :3].T + H[:3, 3])
 
     def image_jacobian(self, cMo: pin.SE3, points_object: np.ndarray) -> np.ndarray:
         """d f(g_co exp(xi^)) / d xi at xi = 0 (2k, 6): the linearized image Jacobian of [4]."""
-        R = cMo.rotation
-        pc = points_object @ R.T + cMo.translation
-        k = pc.shape[0]
-        out = np.empty((2 * k, 6))
-        for i in range(k):
-            x, y, z = pc[i]
-            scale = self.focal_length / (self.sign * z)
-            dfdp = scale * np.array([[1.0, 0.0, -x / z], [0.0, 1.0, -y / z]])
-            dfdp_R = dfdp @ R
-            out[2 * i : 2 * i + 2, :3] = dfdp_R
-            out[2 * i : 2 * i + 2, 3:] = -dfdp_R @ skew(points_object[i])
+        points = FeaturePoints(points_object)
+        H = cMo.homogeneous
+        out = np.empty((2 * points.k, 6))
+        self._jacobian_into(H, points, points.homogeneous @ H[:3].T, out)
         return out
+
+    def _jacobian_into(self, H, points: FeaturePoints, pc: np.ndarray, out: np.ndarray) -> None:
+        """Write the image Jacobian at g_co = H for camera-frame points pc into out[:, :6].
+
+        Per point, f = s lambda / z [x, y]; with u = [x, y] / z,
+        df/dp R = s lambda / z (R[:2] - u R[2]) and the rotation columns are that times -p^.
+        """
+        R = H[:3, :3]
+        inv_z = 1.0 / pc[:, 2]
+        u = pc[:, :2] * inv_z[:, None]
+        B = (R[:2] - u[:, :, None] * R[2]) * ((self.sign * self.focal_length) * inv_z)[:, None, None]
+        out[:, :3] = B.reshape(-1, 3)
+        out[:, 3:6] = (B @ points.minus_skew).reshape(-1, 3)
 
     def visible(self, points_camera: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
         """Mask (k,) of points in front of the camera and, with an image size, inside the image."""

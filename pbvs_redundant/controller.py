@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -13,7 +14,7 @@ from .extended_space import ExtendedTaskSpace, extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
 from .robot import Robot, RobotState
-from .se3 import error_vector, error_vector_rate, rotation_potential
+from .se3 import error_vector, error_vector_of_matrix, rotation_potential
 from .tasks import SecondaryObjective
 
 __all__ = ["ControlOutput", "PassivityController"]
@@ -123,12 +124,26 @@ class PassivityController:
         self.objective = objective
         self.secondary_gain = secondary_gain
         self.condition_limit = float(condition_limit)
+        self._previous_basis: np.ndarray | None = None
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """Constants of the law for the current gains and g_d (redone if either is replaced)."""
+        gains, axes = self.gains, self.robot.axes
         d_inv = self.reference_pose.inverse()
-        self._Ad_d_inv_T = d_inv.action.T
+        Ad_T = d_inv.action.T
+        self._Ad_d_inv_T = Ad_T
+        self._minus_Ad_d_inv_T = -Ad_T
+        self._H_d_inv = d_inv.homogeneous
         self._W_c = gains.W_c
         self._W_e = gains.W_e
-        self._K_c_task = gains.control[robot.axes]
-        self._previous_basis: np.ndarray | None = None
+        self._minus_K_e = -gains.estimation
+        self._K_c_task = gains.control[axes]
+        # u_d = -K_c nu_c restricted to the task axes, as one map of e_c: G e_c.
+        self._G = (gains.control[:, None] * Ad_T * self._W_c[None, :])[axes]
+        self._all_axes = len(axes) == 6
+        self._error_of = getattr(self.estimator, "estimation_error", None)
+        self._prepared_for = (gains, self.reference_pose, self.estimator)
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
@@ -150,81 +165,100 @@ class PassivityController:
             commit: Keep this step's null-space basis as the reference for continuity
                 (False for intermediate integrator stages).
         """
+        prepared = self._prepared_for
+        if (
+            self.gains is not prepared[0]
+            or self.reference_pose is not prepared[1]
+            or self.estimator is not prepared[2]
+        ):
+            self._prepare()
         robot, gains = self.robot, self.gains
-        axes, m = robot.axes, robot.m
-        M = state.M
-        J6, J6_dot = state.body_jacobian_6d, state.body_jacobian_6d_rate
+        m, r = robot.m, robot.r
+        M, dq = state.M, state.dq
+        J6 = state.body_jacobian_6d
 
-        # Visual feedback system, (5)-(9) and the outputs nu of (26).
+        # Visual feedback system, (5)-(9) and the outputs nu of (26), on 4x4 matrices.
         g_bar = object_pose_estimate
-        g_ec = self.reference_pose.inverse() * g_bar
-        e_c = error_vector(g_ec)
-        g_ee = self.estimator.error_pose(measurement, g_bar)
-        e_e = error_vector(g_ee)
+        H_ec = self._H_d_inv @ g_bar.homogeneous  # g_ec = g_d^-1 g_bar
+        R_ec = H_ec[:3, :3]
+        e_c = error_vector_of_matrix(H_ec)
+        if self._error_of is not None:
+            e_e = self._error_of(measurement, g_bar)
+        else:
+            e_e = error_vector(self.estimator.error_pose(measurement, g_bar))
         We_c = self._W_c * e_c
-        nu_c = -self._Ad_d_inv_T @ We_c
-        R_ec = g_ec.rotation
-        nu_e = np.concatenate([R_ec.T @ We_c[:3], R_ec.T @ We_c[3:]]) - self._W_e * e_e
-        u_d6 = -gains.control * nu_c
-        u_e = -gains.estimation * nu_e
+        nu_c = self._minus_Ad_d_inv_T @ We_c
+        nu_e = (We_c.reshape(2, 3) @ R_ec).reshape(6)  # [R_ec^T We_p; R_ec^T We_R]
+        nu_e -= self._W_e * e_e
+        u_e = self._minus_K_e * nu_e
 
-        # Estimator dynamics (5) and the exact rate of u_d.
-        V_wc = J6 @ state.dq
-        V_bar = -(g_bar.inverse().action @ V_wc) + u_e
-        e_c_dot = error_vector_rate(g_ec, V_bar)
-        u_d6_dot = gains.control * (self._Ad_d_inv_T @ (self._W_c * e_c_dot))
+        # Estimator dynamics (5) and the exact rate of u_d: e_c_dot = [R v; (tr R I - R^T) w / 2].
+        V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
+        trace = float(H_ec[0, 0] + H_ec[1, 1] + H_ec[2, 2])
+        w = V_bar[3:]
+        e_c_dot = np.empty(6)
+        e_c_dot[:3] = R_ec @ V_bar[:3]
+        e_c_dot[3:] = 0.5 * (trace * w - w @ R_ec)
+        G = self._G
 
         # Extended task space (12)-(16).
-        ext = extended_task_space(state, axes, self.null_space, self._previous_basis, self.condition_limit)
-        cond = ext.condition_number
+        ext = extended_task_space(state, robot.axes, self.null_space, self._previous_basis, self.condition_limit)
         if commit:
             self._previous_basis = ext.basis
-        J_n, J_n_dot = ext.null_space_jacobian, ext.null_space_jacobian_rate
+        J_e, Ji = ext.jacobian, ext.inverse
 
         # Secondary objective (18) and its exact rate.
-        if self.objective is not None and self.secondary_gain != 0.0 and robot.r > 0:
-            h = self.objective.gradient(state)
-            h_dot = self.objective.gradient_rate(state, h)
+        objective = self.objective
+        xed = np.empty(robot.n)
+        xed_dot = np.empty(robot.n)
+        xed[:m] = G @ e_c
+        xed_dot[:m] = G @ e_c_dot
+        if objective is not None and self.secondary_gain != 0.0 and r > 0:
+            objective_value, h, h_dot = objective.evaluate(state)
             if self.secondary_direction == "projected":
                 D, D_dot = ext.basis, ext.basis_rate
             else:
-                D, D_dot = J_n, J_n_dot
-            xnd = self.secondary_gain * (D @ h)
-            xnd_dot = self.secondary_gain * (D_dot @ h + D @ h_dot)
+                D, D_dot = J_e[m:], ext.jacobian_rate[m:]
+            k2 = self.secondary_gain
+            xed[m:] = k2 * (D @ h)
+            xed_dot[m:] = k2 * (D_dot @ h + D @ h_dot)
         else:
-            xnd = np.zeros(robot.r)
-            xnd_dot = np.zeros(robot.r)
-        objective_value = self.objective.value(state) if self.objective is not None else float("nan")
+            xed[m:] = 0.0
+            xed_dot[m:] = 0.0
+            objective_value = objective.value(state) if objective is not None else float("nan")
 
-        xed = np.concatenate([u_d6[axes], xnd])
-        xed_dot = np.concatenate([u_d6_dot[axes], xnd_dot])
-        Ji, Ji_dot = ext.inverse, ext.inverse_rate
         qd_dot = Ji @ xed
-        qd_ddot = Ji @ xed_dot + Ji_dot @ xed
-        xi = ext.jacobian @ state.dq - xed
-        dq_err = state.dq - qd_dot  # = J_e^-1 xi_e
+        qd_ddot = Ji @ xed_dot
+        qd_ddot += ext.inverse_rate @ xed
+        xi = J_e @ dq
+        xi -= xed
+        dq_err = dq - qd_dot  # = J_e^-1 xi_e
 
         # Torque of (23) mapped to the joints by (20), with u_xi = -K_xi xi_e of (31).
+        M_dq_err = M @ dq_err
+        tau = M @ qd_ddot
+        tau += state.C @ qd_dot
+        tau += state.g
+        tau -= J6.T @ nu_c
         if gains.inertia_shaped:
             k = gains.velocity[0]
-            M_dq_err = M @ dq_err
-            damping = -k * M_dq_err
+            tau -= k * M_dq_err
             dissipation_xi = k * float(dq_err @ M_dq_err)
         else:
             K_xi_xi = gains.velocity * xi
-            damping = -(ext.jacobian.T @ K_xi_xi)
+            tau -= J_e.T @ K_xi_xi
             dissipation_xi = float(xi @ K_xi_xi)
-        tau = M @ qd_ddot + state.C @ qd_dot + state.g - J6.T @ nu_c + damping
 
-        nu_c_task = nu_c[axes]
+        nu_c_task = nu_c if self._all_axes else nu_c[robot.axes]
         dissipation = (
             dissipation_xi
             + float(nu_c_task @ (self._K_c_task * nu_c_task))
-            + float(nu_e @ (gains.estimation * nu_e))
+            - float(nu_e @ u_e)  # nu_e^T K_e nu_e, since u_e = -K_e nu_e exactly
         )
         w_pc, w_rc = gains.control_weight
-        control_storage = 0.5 * w_pc * float(g_ec.translation @ g_ec.translation) + w_rc * rotation_potential(R_ec)
-        kinetic = 0.5 * float(dq_err @ (M @ dq_err))
+        p_ec = e_c[:3]
+        control_storage = 0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace))
+        s = ext.singular_values
         return ControlOutput(
             torque=tau,
             estimator_input=u_e,
@@ -236,14 +270,14 @@ class PassivityController:
             desired_acceleration=xed_dot,
             desired_joint_velocity=qd_dot,
             joint_velocity_error=dq_err,
-            null_space_velocity=xnd,
+            null_space_velocity=xed[m:],
             null_space_velocity_error=xi[m:],
             dissipation=dissipation,
-            kinetic_storage=kinetic,
+            kinetic_storage=0.5 * float(dq_err @ M_dq_err),
             control_storage=control_storage,
             objective_value=objective_value,
-            manipulability=float(np.prod(ext.singular_values)),
-            condition_number=cond,
+            manipulability=math.prod(s.tolist()),
+            condition_number=float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"),
             extended=ext,
         )
 

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .camera import PinholeCamera
+from .camera import FeaturePoints, PinholeCamera
+from .null_space import solve_spd
+from .se3 import error_vector
 from .target import check_feature_points
 
 __all__ = ["ESTIMATOR_TYPES", "ExactEstimator", "ImageEstimator"]
@@ -34,26 +36,43 @@ class ImageEstimator:
         self.points = check_feature_points(points)
         self.iterations = int(iterations)
         self.tolerance = float(tolerance)
+        self._features = FeaturePoints(self.points)
+        # [J_f | residual] (2k, 7): one product gives J_f^T J_f and J_f^T residual.
+        self._augmented = np.empty((2 * self._features.k, 7))
 
     def measure(self, cMo: pin.SE3) -> np.ndarray:
         """The image features (k, 2) the camera sees for the true pose g_co."""
-        return self.camera.project_pose(cMo, self.points)
+        H = cMo.homogeneous
+        return self.camera.project(self._features.homogeneous @ H[:3].T)
+
+    def _step(self, target: np.ndarray, H: np.ndarray) -> np.ndarray:
+        """One Gauss-Newton step xi (6,) at the estimate H: solves J_f^T J_f xi = J_f^T r."""
+        cam, pts, aug = self.camera, self._features, self._augmented
+        pc = pts.homogeneous @ H[:3].T
+        aug[:, 6] = target - cam.project(pc).reshape(-1)
+        cam._jacobian_into(H, pts, pc, aug)
+        normal = aug[:, :6].T @ aug
+        return solve_spd(normal[:, :6], normal[:, 6])
 
     def error_pose(self, features: np.ndarray, cMo_est: pin.SE3) -> pin.SE3:
         """The estimated g_ee from features (k, 2) and the estimate g_bar_co."""
-        target = np.asarray(features).reshape(-1)
-        g = cMo_est
-        total = pin.SE3.Identity()
-        for it in range(self.iterations + 1):
-            residual = target - self.camera.project_pose(g, self.points).reshape(-1)
-            Jf = self.camera.image_jacobian(g, self.points)
-            xi = np.linalg.solve(Jf.T @ Jf, Jf.T @ residual)
+        target = np.asarray(features, dtype=float).reshape(-1)
+        total = pin.exp6(self._step(target, cMo_est.homogeneous))
+        if self.iterations == 0:
+            return total
+        g = cMo_est * total
+        for _ in range(self.iterations):
+            xi = self._step(target, g.homogeneous)
             step = pin.exp6(xi)
             total = total * step
             g = g * step
-            if it > 0 and np.linalg.norm(xi) < self.tolerance:
+            if np.linalg.norm(xi) < self.tolerance:
                 break
         return total
+
+    def estimation_error(self, features: np.ndarray, cMo_est: pin.SE3) -> np.ndarray:
+        """e_e = e(g_ee) (6,) of (6), as ``error_vector(error_pose(features, cMo_est))``."""
+        return error_vector(self.error_pose(features, cMo_est))
 
 
 class ExactEstimator:
@@ -70,3 +89,7 @@ class ExactEstimator:
 
     def error_pose(self, cMo: pin.SE3, cMo_est: pin.SE3) -> pin.SE3:
         return cMo_est.inverse() * cMo
+
+    def estimation_error(self, cMo: pin.SE3, cMo_est: pin.SE3) -> np.ndarray:
+        """e_e = e(g_bar^-1 g_co) (6,)."""
+        return error_vector(cMo_est.inverse() * cMo)

@@ -12,6 +12,7 @@ from .null_space import (
     decompose,
     dynamically_consistent_jacobian,
     null_space_basis_rate,
+    solve_spd,
 )
 from .robot import RobotState
 
@@ -92,9 +93,11 @@ def extended_task_space(
         previous_basis: Z of the previous step, to keep the basis continuous.
         condition_limit: Raise SingularityError when cond(J_b) exceeds it.
     """
-    J = state.body_jacobian_6d[axes]
-    J_dot = state.body_jacobian_6d_rate[axes]
-    m, n = J.shape
+    J6, J6_dot = state.body_jacobian_6d, state.body_jacobian_6d_rate
+    if len(axes) == 6:  # all six axes: the Jacobians as they are, no gather
+        J, J_dot = J6, J6_dot
+    else:
+        J, J_dot = J6[axes], J6_dot[axes]
     dec = decompose(J, previous_basis, condition_limit)
     Z = dec.basis
     Z_dot = null_space_basis_rate(Z, dec.pseudo_inverse, J_dot)
@@ -102,18 +105,16 @@ def extended_task_space(
         J_n, J_n_dot = Z, Z_dot
         J_task_inverse = dec.pseudo_inverse
     elif method == "dynamic":
-        M_dot = state.C + state.C.T
-        J_n, J_n_dot = dynamically_consistent_jacobian(Z, Z_dot, state.M, M_dot)
+        C = state.C
+        J_n, J_n_dot = dynamically_consistent_jacobian(Z, Z_dot, state.M, C + C.T)
         # J^# = M^-1 J^T (J M^-1 J^T)^-1, the inertia-weighted inverse that J_n annihilates.
         MiJt = state.M_inv @ J.T
-        J_task_inverse = MiJt @ np.linalg.inv(J @ MiJt)
+        J_task_inverse = solve_spd(J @ MiJt, MiJt.T).T
     else:
         raise ModelError(f"null-space method {method!r} is not one of {list(NULL_SPACE_METHODS)}")
-    J_e = np.empty((n, n))
-    J_e[:m], J_e[m:] = J, J_n
-    J_e_dot = np.empty((n, n))
-    J_e_dot[:m], J_e_dot[m:] = J_dot, J_n_dot
-    J_e_inv = np.empty((n, n))
-    J_e_inv[:, :m], J_e_inv[:, m:] = J_task_inverse, Z.T
-    J_e_inv_dot = -J_e_inv @ J_e_dot @ J_e_inv
-    return ExtendedTaskSpace(J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, dec.singular_values, m)
+    J_e = np.concatenate((J, J_n))
+    J_e_dot = np.concatenate((J_dot, J_n_dot))
+    J_e_inv = np.concatenate((J_task_inverse, Z.T), axis=1)
+    J_e_inv_dot = J_e_inv @ J_e_dot @ J_e_inv
+    np.negative(J_e_inv_dot, out=J_e_inv_dot)
+    return ExtendedTaskSpace(J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, dec.singular_values, len(J))

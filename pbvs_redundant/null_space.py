@@ -5,9 +5,11 @@ J = J_b (m, n); Z (r, n) is an orthonormal basis of its null space (J Z^T = 0, Z
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .exceptions import SingularityError
 
@@ -18,7 +20,11 @@ __all__ = [
     "decompose",
     "dynamically_consistent_jacobian",
     "null_space_basis_rate",
+    "solve_spd",
+    "svd",
 ]
+
+_gesdd, _posv, _potrf, _potrs = lapack.dgesdd, lapack.dposv, lapack.dpotrf, lapack.dpotrs
 
 #: The two null-space Jacobians J_n: ``svd`` (J_n = Z) and ``dynamic`` ((Z M Z^T)^-1 Z M).
 NULL_SPACE_METHODS = ("dynamic", "svd")
@@ -46,11 +52,33 @@ def align_basis(Z: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     """
     if previous is None or Z.shape[0] == 0:
         return Z
-    overlap = previous @ Z.T
     if Z.shape[0] == 1:
-        return Z if overlap[0, 0] >= 0.0 else -Z
-    U, _, Vt = np.linalg.svd(overlap)
+        return Z if float(previous[0] @ Z[0]) >= 0.0 else -Z
+    U, _, Vt = svd(previous @ Z.T)
     return (U @ Vt) @ Z
+
+
+def svd(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Full SVD A = U diag(s) Vt by LAPACK gesdd, as ``numpy.linalg.svd`` (same routine and
+    result) without its Python overhead, which costs more than the factorisation here.
+
+    Raises numpy.linalg.LinAlgError when it does not converge or A is not finite.
+    """
+    U, s, Vt, info = _gesdd(A, compute_uv=1, full_matrices=1)
+    if info != 0 or not (s.size == 0 or math.isfinite(s[0])):
+        raise np.linalg.LinAlgError("SVD did not converge")
+    return U, s, Vt
+
+
+def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """X = A^-1 B for a symmetric positive definite A by one Cholesky factorisation (posv).
+
+    Raises numpy.linalg.LinAlgError when A is not positive definite.
+    """
+    _, X, info = _posv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError("matrix is not positive definite")
+    return X
 
 
 def decompose(
@@ -61,7 +89,7 @@ def decompose(
     Raises SingularityError when cond(J) = s_max / s_min exceeds ``condition_limit``.
     """
     m = J.shape[0]
-    U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    U, s, Vt = svd(J)
     if not s[0] <= condition_limit * s[-1]:
         cond = s[0] / s[-1] if s[-1] > 0 else np.inf
         raise SingularityError(
@@ -85,12 +113,23 @@ def dynamically_consistent_jacobian(
     """J_n = (Z M Z^T)^-1 Z M and its rate (the decoupled form after (22)).
 
     Returns (J_n (r, n), J_n_dot (r, n)) with
-    J_n_dot = A^-1 (Z_dot M + Z M_dot - A_dot J_n), A = Z M Z^T.
+    J_n_dot = A^-1 (Z_dot M + Z M_dot - A_dot J_n), A = Z M Z^T,
+    A_dot = (Z_dot M + Z M_dot) Z^T + Z M Z_dot^T. A is factored once for both solves.
     """
     ZM = Z @ M
     A = ZM @ Z.T
-    J_n = np.linalg.solve(A, ZM)
-    ZdM = Z_dot @ M
-    A_dot = ZdM @ Z.T + Z @ M_dot @ Z.T + ZM @ Z_dot.T
-    J_n_dot = np.linalg.solve(A, ZdM + Z @ M_dot - A_dot @ J_n)
+    Y = Z_dot @ M + Z @ M_dot
+    A_dot = Y @ Z.T + ZM @ Z_dot.T
+    r = Z.shape[0]
+    if r == 0:
+        return ZM, Y
+    if r == 1:
+        a = A[0, 0]
+        J_n = ZM / a
+        return J_n, (Y - A_dot[0, 0] * J_n) / a
+    c, info = _potrf(A)
+    if info != 0:
+        raise np.linalg.LinAlgError("Z M Z^T is not positive definite")
+    J_n, _ = _potrs(c, ZM)
+    J_n_dot, _ = _potrs(c, Y - A_dot @ J_n)
     return J_n, J_n_dot

@@ -137,6 +137,8 @@ class Robot:
         self.data = model.createData()
         self._scratch = model.createData()
         self._plant = model.createData()
+        # 1 above the diagonal, 1/2 on it, 0 below: M = H * M_upper + (H * M_upper)^T.
+        self._upper_half = np.triu(np.ones((self.nv, self.nv)), 1) + 0.5 * np.eye(self.nv)
         self._check_dropped_axes()
 
     # ------------------------------------------------------------------ loading
@@ -314,30 +316,35 @@ class Robot:
 
     # ------------------------------------------------------------------ the update point
     def update(self, q: np.ndarray, dq: np.ndarray) -> RobotState:
-        """Every Pinocchio call of one controller step at (q, dq); returns what they computed."""
+        """Every Pinocchio call of one controller step at (q, dq); returns what they computed.
+
+        The set is the cheapest that gives M, M^-1, C, N, J_b and dJ_b/dt: the Coriolis pass
+        also runs the forward kinematics and fills the joint Jacobians and their rates
+        (exactly what ``computeJointJacobiansTimeVariation`` would), so it comes last and the
+        frame Jacobians read it directly.
+        """
         model, data, fid = self.model, self.data, self.camera_frame_id
         pin.crba(model, data, q)
-        pin.computeCoriolisMatrix(model, data, q, dq)
         pin.computeGeneralizedGravity(model, data, q)
         pin.computeMinverse(model, data, q)
-        # Also runs the forward kinematics and joint Jacobians at (q, dq).
-        pin.computeJointJacobiansTimeVariation(model, data, q, dq)
-        pin.updateFramePlacement(model, data, fid)
-        M = np.triu(data.M)
-        M = M + np.triu(M, 1).T
-        M_inv = np.triu(data.Minv)
-        M_inv = M_inv + np.triu(M_inv, 1).T
-        return RobotState(
-            q=q,
-            dq=dq,
-            M=M,
-            M_inv=M_inv,
-            C=data.C.copy(),
-            g=data.g.copy(),
-            body_jacobian_6d=pin.getFrameJacobian(model, data, fid, pin.LOCAL),
-            body_jacobian_6d_rate=pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL),
-            camera_pose=pin.SE3(data.oMf[fid]),
+        pin.computeCoriolisMatrix(model, data, q, dq)
+        J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+        J6_dot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
+        camera_pose = pin.updateFramePlacement(model, data, fid)  # a copy, not a view
+        # Only the upper triangles of M and M^-1 are guaranteed: mirror them (the diagonal
+        # is halved and doubled, which is exact).
+        half = self._upper_half
+        M = data.M * half
+        M = M + M.T
+        M_inv = data.Minv * half
+        M_inv = M_inv + M_inv.T
+        # Filling __dict__ directly skips the frozen dataclass's nine guarded setattrs.
+        state = object.__new__(RobotState)
+        state.__dict__.update(
+            q=q, dq=dq, M=M, M_inv=M_inv, C=data.C.copy(), g=data.g.copy(),
+            body_jacobian_6d=J6, body_jacobian_6d_rate=J6_dot, camera_pose=camera_pose,
         )
+        return state
 
     # ------------------------------------------------------------------ helpers off the hot path
     def frame_jacobian(self, q: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ The controller is evaluated at every RK4 stage (continuous-time mode); q advance
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -108,21 +109,42 @@ class Simulation:
         robot.check_task_plane(error_vector(d_inv * self.estimate_pose), "the initial estimate (relative to g_d)")
         self.world_object_pose = robot.camera_pose(self.q0) * self.object_pose
         self._limits = JointLimitObjective(robot) if _has_limits(robot) else None
+        self._zero_torque = np.zeros(robot.nv)
+        self._last_state = None
+
+    @property
+    def _static(self) -> bool:
+        return isinstance(self.motion, StaticMotion)
 
     # ------------------------------------------------------------------ one evaluation
     def _evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
         robot = self.robot
         state = robot.update(q, dq)
+        self._last_state = state
         g_wo = self.motion.pose(t, self.world_object_pose)
-        g_co = state.camera_pose.inverse() * g_wo
+        g_co = state.camera_pose.actInv(g_wo)  # g_wc^-1 g_wo
         measurement = self.controller.estimator.measure(g_co)
         out = self.controller.compute(state, measurement, g_bar, commit=commit)
-        tau_d = np.zeros(robot.nv) if self.disturbance is None else np.asarray(self.disturbance(t), float)
-        ddq = self.plant.forward_dynamics(q, dq, out.torque + tau_d)
-        g_ee = g_bar.inverse() * g_co
-        V = out.kinetic_storage + out.control_storage + self.controller.estimation_storage(g_ee)
-        supply = float(out.joint_velocity_error @ tau_d)
-        if not isinstance(self.motion, StaticMotion):
+        static = self._static
+        if self.disturbance is None:
+            tau_d = self._zero_torque
+            ddq = self.plant.forward_dynamics(q, dq, out.torque)
+            supply = 0.0
+        else:
+            tau_d = np.asarray(self.disturbance(t), float)
+            ddq = self.plant.forward_dynamics(q, dq, out.torque + tau_d)
+            supply = float(out.joint_velocity_error @ tau_d)
+        # The storage and the true g_ee are only read at committed (recorded) evaluations;
+        # intermediate RK4 stages need g_ee only for the supply of a moving target.
+        if commit or not static:
+            g_ee = g_bar.actInv(g_co)
+        else:
+            g_ee = None
+        if commit:
+            V = out.kinetic_storage + out.control_storage + self.controller.estimation_storage(g_ee)
+        else:
+            V = float("nan")
+        if not static:
             V_wo = self.motion.body_velocity(t, self.world_object_pose)
             supply += self.controller.estimation_supply(g_ee, V_wo)
         return ddq, out, V, supply, g_co, g_ee, tau_d
@@ -159,33 +181,32 @@ class Simulation:
                     break
                 # RK4 on (q, dq) and RKMK4 on g_bar, with the controller at every stage.
                 K1 = o1.estimate_velocity
-                xi2 = 0.5 * h * K1
-                a2, o2, _, s2, *_ = self._evaluate(
-                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq), dq + 0.5 * h * a1,
-                    g * pin.exp6(xi2), commit=False,
-                )
+                E2 = pin.exp6(0.5 * h * K1)
                 dq2 = dq + 0.5 * h * a1
-                K2 = pin.Jlog6(pin.exp6(xi2)) @ o2.estimate_velocity
-                xi3 = 0.5 * h * K2
+                a2, o2, _, s2, *_ = self._evaluate(
+                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq), dq2, g * E2, commit=False,
+                )
+                K2 = pin.Jlog6(E2) @ o2.estimate_velocity
+                E3 = pin.exp6(0.5 * h * K2)
                 dq3 = dq + 0.5 * h * a2
                 a3, o3, _, s3, *_ = self._evaluate(
-                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq2), dq3,
-                    g * pin.exp6(xi3), commit=False,
+                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq2), dq3, g * E3, commit=False,
                 )
-                K3 = pin.Jlog6(pin.exp6(xi3)) @ o3.estimate_velocity
-                xi4 = h * K3
+                K3 = pin.Jlog6(E3) @ o3.estimate_velocity
+                E4 = pin.exp6(h * K3)
                 dq4 = dq + h * a3
                 a4, o4, _, s4, *_ = self._evaluate(
-                    t + h, pin.integrate(model, q, h * dq3), dq4, g * pin.exp6(xi4), commit=False,
+                    t + h, pin.integrate(model, q, h * dq3), dq4, g * E4, commit=False,
                 )
-                K4 = pin.Jlog6(pin.exp6(xi4)) @ o4.estimate_velocity
+                K4 = pin.Jlog6(E4) @ o4.estimate_velocity
                 q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
                 dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
                 g = g * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
                 dissipated += (h / 6.0) * (o1.dissipation + 2.0 * o2.dissipation + 2.0 * o3.dissipation + o4.dissipation)
                 supplied += (h / 6.0) * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
                 supplied_abs += (h / 6.0) * (abs(s1) + 2.0 * abs(s2) + 2.0 * abs(s3) + abs(s4))
-                if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(g.homogeneous))):
+                # A sum is finite exactly when every entry is (short of overflow near 1e308).
+                if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(g.homogeneous.sum())):
                     raise DivergenceError(self._divergence_message(t + h, "the state became non-finite"))
                 if bar is not None:
                     bar(step + 1)
@@ -212,7 +233,7 @@ class Simulation:
         raise cls(message, result=result) from error
 
     def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
-        if not np.isfinite(V) or not np.all(np.isfinite(out.torque)):
+        if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):
             raise DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
         speed = float(np.max(np.abs(dq)))
         if speed > self.velocity_limit:
@@ -304,19 +325,26 @@ class _Recorder:
         a["g_co"][i], a["g_co_est"][i] = g_co.homogeneous, g_bar.homogeneous
         a["features"][i] = sim.camera.project_pose(g_co, sim.points)
         a["features_est"][i] = sim.camera.project_pose(g_bar, sim.points)
-        if sim.obstacles or "camera_position" in a:
+        if sim.obstacles:
             pts = sim.robot.joint_positions(q)
             a["camera_position"][i] = pts[-1]
-            if sim.obstacles:
-                d = [w.signed_distance(pts) for w in sim.obstacles]
-                a["obstacle_distance"][i] = d
-                a["min_obstacle_distance"][i] = min(d)
+            d = [w.signed_distance(pts) for w in sim.obstacles]
+            a["obstacle_distance"][i] = d
+            a["min_obstacle_distance"][i] = min(d)
+        else:  # the update at this sample already placed the camera
+            state = sim._last_state
+            if state is not None and state.q is q:
+                a["camera_position"][i] = state.camera_pose.translation
+            else:
+                a["camera_position"][i] = sim.robot.camera_pose(q).translation
         if sim._limits is not None:
             a["joint_limit_distance"][i] = sim._limits.limit_distance(q)
         self.i += 1
 
     def result(self, status: str, message: str, wall_time: float) -> Result:
-        arrays = {k: v[: self.i].copy() for k, v in self.a.items()}
+        # A run that filled (almost) the whole buffer keeps it as it is: no second copy.
+        full = self.i >= len(self.a["t"]) - 2
+        arrays = {k: v[: self.i] if full else v[: self.i].copy() for k, v in self.a.items()}
         sim = self.sim
         meta = {
             "robot": sim.robot.name,

@@ -32,6 +32,12 @@ class SecondaryObjective:
         """grad H at an arbitrary q (off the hot path: used for differences)."""
         raise NotImplementedError
 
+    def evaluate(self, state: RobotState) -> tuple[float, np.ndarray, np.ndarray]:
+        """(H, h, dh/dt) at one update, as ``value``, ``gradient`` and ``gradient_rate`` give
+        them; subclasses override it where the three share work."""
+        h = self.gradient(state)
+        return self.value(state), h, self.gradient_rate(state, h)
+
     def gradient_rate(self, state: RobotState, gradient: np.ndarray) -> np.ndarray:
         """dh/dt = (d grad H / dq) dq (nv,)."""
         dq = state.dq

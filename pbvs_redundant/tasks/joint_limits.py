@@ -47,6 +47,7 @@ class JointLimitObjective(SecondaryObjective):
         self.lower, self.upper = np.array(lo), np.array(hi)
         self.margin = margin
         self.delta = margin * (self.upper - self.lower)
+        self._hi_start, self._lo_start = self.upper - self.delta, self.lower + self.delta
 
     def _activation(self, q):
         x = q[self.q_index]
@@ -73,6 +74,19 @@ class JointLimitObjective(SecondaryObjective):
         out = np.zeros(self.robot.nv)
         out[self.v_index] = hess * state.dq[self.v_index]
         return out
+
+    def evaluate(self, state):
+        x = state.q[self.q_index]
+        # Away from every margin (the usual case) H, h and dh/dt are exact zeros.
+        if float(np.maximum(x - self._hi_start, self._lo_start - x).max()) <= 0.0:
+            zero = np.zeros(self.robot.nv)
+            return -0.0, zero, zero.copy()
+        s_hi, s_lo = self._activation(state.q)
+        h = np.zeros(self.robot.nv)
+        h[self.v_index] = -3.0 * (s_hi**2 - s_lo**2) / self.delta
+        h_dot = np.zeros(self.robot.nv)
+        h_dot[self.v_index] = (-6.0 * (s_hi + s_lo) / self.delta**2) * state.dq[self.v_index]
+        return -float(np.sum(s_hi**3 + s_lo**3)), h, h_dot
 
     def limit_distance(self, q) -> float:
         """Smallest distance of a limited joint to its limits (negative: violated)."""

@@ -35,3 +35,7 @@ class PostureObjective(SecondaryObjective):
 
     def gradient_rate(self, state, gradient):
         return -state.dq
+
+    def evaluate(self, state):
+        d = pin.difference(self.robot.model, state.q, self.reference)
+        return -0.5 * float(d @ d), d, -state.dq
