@@ -22,9 +22,11 @@ from typing import Any
 import yaml
 
 from .exceptions import ConfigError, PbvsError
+from .robot import Robot
 
 __all__ = [
     "ExperimentConfig",
+    "build_robot",
     "dump_config",
     "load_config",
     "parse_override",
@@ -507,8 +509,6 @@ def _simulation(raw, path: str) -> dict:
 # ---------------------------------------------------------------------------- robot checks
 def _check_against_robot(cfg: dict) -> None:
     """Checks that need the robot model: q0, dq0, K_xi, q_ref and disturbance sizes."""
-    from .experiment import build_robot
-
     robot = build_robot(cfg)
     nq, nv = robot.nq, robot.nv
     sizes = f"{nq} numbers" if nq == nv else f"{nq} configuration entries or {nv} joint angles"
@@ -546,6 +546,23 @@ def _check_against_robot(cfg: dict) -> None:
         raise _fail(
             "disturbance.amplitude",
             f"expected a number or {nv} numbers for {robot.name}, got {len(dist['amplitude'])}",
+        )
+
+
+def build_robot(config: ExperimentConfig) -> Robot:
+    """The robot of ``config["robot"]`` (a URDF file or an example-robot-data name)."""
+    spec = config["robot"]
+    kwargs = dict(
+        base_joint=spec["base_joint"],
+        task_axes=spec["task_axes"],
+        locked_joints=spec["locked_joints"],
+        gravity=spec["gravity"],
+    )
+    with wrap_errors("robot"):
+        if spec.get("urdf"):
+            return Robot.from_urdf(spec["urdf"], spec["camera_frame"], **kwargs)
+        return Robot.from_example_robot_data(
+            spec["example_robot_data"], spec["camera_frame"], **kwargs
         )
 
 

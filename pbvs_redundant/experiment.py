@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from .camera import PinholeCamera
-from .config import ExperimentConfig, as_config, wrap_errors
+from .config import ExperimentConfig, as_config, build_robot, wrap_errors
 from .controller import PassivityController
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import SimulationError
@@ -86,23 +86,6 @@ def _annotate(result: Result, config: ExperimentConfig) -> Result:
 def pose(spec: dict) -> pin.SE3:
     """The SE3 of a config pose ``{position, rpy}`` (rpy as ``pinocchio.rpy.rpyToMatrix``)."""
     return make_pose(spec["position"], spec.get("rpy", (0.0, 0.0, 0.0)))
-
-
-def build_robot(config: ExperimentConfig) -> Robot:
-    """The robot of ``config["robot"]`` (a URDF file or an example-robot-data name)."""
-    spec = config["robot"]
-    kwargs = dict(
-        base_joint=spec["base_joint"],
-        task_axes=spec["task_axes"],
-        locked_joints=spec["locked_joints"],
-        gravity=spec["gravity"],
-    )
-    with wrap_errors("robot"):
-        if spec.get("urdf"):
-            return Robot.from_urdf(spec["urdf"], spec["camera_frame"], **kwargs)
-        return Robot.from_example_robot_data(
-            spec["example_robot_data"], spec["camera_frame"], **kwargs
-        )
 
 
 def build_motion(spec: dict) -> Motion:
@@ -248,6 +231,9 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
 
 def simulate(config, overrides: Iterable[str] | None = None, progress=False) -> Result:
     """Run one experiment: ``config`` is a YAML path, a mapping, or a loaded config.
+
+    Relative paths in a mapping (``robot.urdf``) are taken relative to the working folder;
+    in a file, relative to the file's folder.
 
     Args:
         config: The experiment.

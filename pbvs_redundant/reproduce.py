@@ -18,7 +18,7 @@ import datetime
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -151,8 +151,9 @@ def run_scenarios(
             done(name, *_run(cfg))
         return results, times
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {name: pool.submit(_run, cfg) for name, cfg in configs}
-        for name, fut in futures.items():
+        futures = {pool.submit(_run, cfg): name for name, cfg in configs}
+        for fut in as_completed(futures):
+            name = futures[fut]
             try:
                 done(name, *fut.result())
             except SimulationError as exc:
