@@ -17,20 +17,33 @@ from .config import dump_config
 from .exceptions import PbvsError
 from .result import Result
 
-__all__ = ["OutputExistsError", "atomic_directory", "check_output", "write_run"]
+__all__ = ["OutputError", "OutputExistsError", "atomic_directory", "check_output", "write_run"]
 
 
-class OutputExistsError(PbvsError, FileExistsError):
+class OutputError(PbvsError, OSError):
+    """The output folder cannot be written."""
+
+
+class OutputExistsError(OutputError, FileExistsError):
     """The output folder exists and ``--force`` was not given."""
 
 
 def check_output(final: str | os.PathLike, force: bool = False) -> str:
-    """The absolute path of ``final``, or OutputExistsError if it exists and not ``force``."""
+    """The absolute path of ``final`` if it can be written (checked before any work).
+
+    Raises OutputExistsError if it exists (and not ``force``), OutputError if it or its
+    nearest existing parent is not a writable folder.
+    """
     final = os.path.abspath(os.fspath(final))
     if os.path.exists(final) and not force:
         raise OutputExistsError(f"{final}: the output folder exists; use --force to replace it")
     if os.path.exists(final) and not os.path.isdir(final):
         raise OutputExistsError(f"{final}: exists and is not a folder")
+    parent = os.path.dirname(final)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{final}: cannot create it, {parent} is not a writable folder")
     return final
 
 

@@ -280,3 +280,10 @@ def test_entry_point_in_a_subprocess(tmp_path):
     if script:
         proc = subprocess.run([script, "--help"], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0 and "reproduce" in proc.stdout and "validate" in proc.stdout
+
+
+def test_unwritable_output_is_an_input_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code, _, err = run_cli(capsys, "run", SIM1, "--out", str(blocker / "sub"), *SHORT, "--quiet")
+    assert code == 2 and err.count("\n") == 1 and "not a writable folder" in err
