@@ -168,15 +168,23 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
     """
     paths = []
     panels = [
-        ("joint_positions", plot_joint_positions, "joint positions q"),
-        ("joint_torques", plot_torques, "joint torques tau"),
-        ("control_error", plot_control_error, "control error e_c (task components)"),
-        ("estimation_error", plot_estimation_error, "estimation error e_e (task components)"),
+        ("joint_positions", plot_joint_positions, "joint positions $q$"),
+        ("joint_torques", plot_torques, r"joint torques $\tau$"),
+        ("control_error", plot_control_error, "control error $e_c$ (task components)"),
+        ("estimation_error", plot_estimation_error, "estimation error $e_e$ (task components)"),
     ]
     if result["xnd_dot"].size:
         panels += [
-            ("null_space_velocity", plot_null_velocity, "desired null-space velocity xnd_dot"),
-            ("null_space_error", plot_null_error, "null-motion error xi_n = xn_dot - xnd_dot"),
+            (
+                "null_space_velocity",
+                plot_null_velocity,
+                r"desired null-space velocity $\dot x_{nd}$",
+            ),
+            (
+                "null_space_error",
+                plot_null_error,
+                r"null-motion error $\xi_n = \dot x_n - \dot x_{nd}$",
+            ),
         ]
     for name, draw, title in panels:
         fig = _figure()
@@ -189,7 +197,7 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
     fig = _figure()
     ax = fig.add_subplot()
     ax.plot(result.t, result["manipulability"], **_style(0))
-    ax.set_title("manipulability w = sqrt(det(J_b J_b^T))", fontsize=10)
+    ax.set_title(r"manipulability $w = \sqrt{\det(J_b J_b^T)}$", fontsize=10)
     _finish(ax, "w", legend=False)
     paths.append(_save(fig, os.path.join(directory, "manipulability.png")))
     if "min_obstacle_distance" in result:
