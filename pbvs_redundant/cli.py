@@ -225,6 +225,89 @@ def _cmd_reproduce(args) -> int:
 COMMANDS = [_add_run, _add_validate, _add_reproduce]
 
 
+# ---------------------------------------------------------------------------- batch
+def _add_batch(sub) -> None:
+    p = sub.add_parser(
+        "batch",
+        help="run a sweep of experiments in parallel; rerun to resume",
+        description="Expand SWEEP (a base config and the values to vary, see "
+        "docs/batch.md), validate every run, then run those not finished in DIR: each in "
+        "DIR/<label>-<hash>/ as `run` writes it, then DIR/summary.csv and DIR/summary/*.png. "
+        "Running the same command again skips finished runs and redoes the rest.",
+    )
+    p.add_argument("sweep", metavar="SWEEP", help="sweep YAML file")
+    p.add_argument("--out", metavar="DIR", required=True, help="batch folder (created or resumed)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="worker processes (default: one per core)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="local: a process pool; dask: a Dask LocalCluster, or --scheduler (default: local)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="Dask scheduler tcp://HOST:PORT (default: a LocalCluster on 127.0.0.1)",
+    )
+    p.add_argument("--force", action="store_true", help="rerun finished runs too")
+    p.add_argument("--no-figures", action="store_true", help="skip each run's figures/*.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    _add_common(p)
+    p.set_defaults(handler=_cmd_batch)
+
+
+def _cmd_batch(args) -> int:
+    from .batch import describe, load_sweep, run_batch
+
+    try:
+        sweep = load_sweep(args.sweep)
+    except PbvsError as exc:
+        raise InputError(str(exc)) from exc
+    if not args.quiet:
+        print(describe(sweep), file=sys.stderr, flush=True)
+    try:
+        res = run_batch(
+            sweep,
+            args.out,
+            workers=args.workers,
+            executor=args.executor,
+            scheduler=args.scheduler,
+            force=args.force,
+            figures=not args.no_figures,
+            progress=not args.quiet,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"{PROG}: batch interrupted; finished runs are kept in {args.out} "
+            "(summary.csv lists them); run the same command again to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except PbvsError as exc:  # raised only before any run started
+        raise InputError(str(exc)) from exc
+    for row in res.failed[:10]:
+        print(f"{PROG}: {row['label']}: {row['status']}: {row['message']}", file=sys.stderr)
+    if len(res.failed) > 10:
+        print(f"{PROG}: ... and {len(res.failed) - 10} more (see summary.csv)", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"{os.path.join(res.directory, 'summary.csv')}: {len(res.rows)} runs "
+            f"({len(res.ran)} ran now, {len(res.skipped)} already finished); "
+            f"{len(res.rows) - len(res.failed)} complete, {len(res.failed)} not complete"
+        )
+    return EXIT_FAILED if res.failed else EXIT_OK
+
+
+COMMANDS.append(_add_batch)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog=PROG,

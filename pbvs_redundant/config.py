@@ -13,6 +13,7 @@ Every error is a ``ConfigError`` whose message starts with the key path, for exa
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import re
@@ -509,7 +510,7 @@ def _simulation(raw, path: str) -> dict:
 # ---------------------------------------------------------------------------- robot checks
 def _check_against_robot(cfg: dict) -> None:
     """Checks that need the robot model: q0, dq0, K_xi, q_ref and disturbance sizes."""
-    robot = build_robot(cfg)
+    robot = _robot_for_checks(cfg)
     nq, nv = robot.nq, robot.nv
     sizes = f"{nq} numbers" if nq == nv else f"{nq} configuration entries or {nv} joint angles"
 
@@ -547,6 +548,26 @@ def _check_against_robot(cfg: dict) -> None:
             "disturbance.amplitude",
             f"expected a number or {nv} numbers for {robot.name}, got {len(dist['amplitude'])}",
         )
+
+
+#: Robots loaded for validation, by robot section (and URDF mtime): a sweep validates many
+#: configs of one arm, and loading a model with its meshes takes ~1 s (the Panda).
+_CHECK_ROBOTS: dict[str, Robot] = {}
+_CHECK_ROBOTS_SIZE = 4
+
+
+def _robot_for_checks(cfg: dict) -> Robot:
+    """``build_robot(cfg)``, cached: only its sizes and name are read by the checks."""
+    spec = {k: v for k, v in cfg["robot"].items() if k not in ("q0", "dq0")}
+    stamp = os.path.getmtime(spec["urdf"]) if spec.get("urdf") else None
+    key = json.dumps([spec, stamp], sort_keys=True, default=str)
+    robot = _CHECK_ROBOTS.get(key)
+    if robot is None:
+        robot = build_robot(cfg)
+        if len(_CHECK_ROBOTS) >= _CHECK_ROBOTS_SIZE:
+            _CHECK_ROBOTS.pop(next(iter(_CHECK_ROBOTS)))
+        _CHECK_ROBOTS[key] = robot
+    return robot
 
 
 def build_robot(config: ExperimentConfig) -> Robot:

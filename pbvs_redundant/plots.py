@@ -550,3 +550,113 @@ def figure7(results: Mapping[float, Result], path: str, gain: float | None = Non
     _finish(axes[5], ylabel, r"(f) null-motion error $\xi_n$")
     _zoom_after_peak(axes[5], main.t, main["xi_n"], 0.5)
     return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- sweeps
+def _number_or_none(value) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value) if np.isfinite(value) else None
+
+
+def _compact(value) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_compact(v) for v in value) + "]"
+    return str(value)
+
+
+def sweep_figures(
+    rows: Sequence[Mapping], keys: Sequence[str], metrics: Sequence[str], directory: str
+) -> list[str]:
+    """One PNG per swept key: each metric (a panel) against that key's values.
+
+    Rows are summary.csv rows (``batch.run_batch``). Each combination of the other swept
+    keys is one line through the mean over seeds (every seed as a faint dot); runs that
+    did not complete are red crosses at the value of their recorded prefix. Numeric keys
+    spanning a factor >= 20 get a log axis, as do metrics spanning a factor >= 100.
+    Returns the paths written (none when no metric is present).
+    """
+    present = [m for m in metrics if any(_number_or_none(r.get(m)) is not None for r in rows)]
+    if not rows or not keys or not present:
+        return []
+    paths = []
+    cols = min(len(present), 3)
+    nrows = -(-len(present) // cols)
+    for key in keys:
+        values = [r.get(key) for r in rows]
+        numeric = all(_number_or_none(v) is not None for v in values)
+        categories: list[str] = []
+        for v in values:
+            if _compact(v) not in categories:
+                categories.append(_compact(v))
+
+        def x_of(row, numeric=numeric, categories=categories, key=key):
+            v = row.get(key)
+            return float(v) if numeric else float(categories.index(_compact(v)))
+
+        others = [k for k in keys if k not in (key, "seed")]
+        groups: dict[str, list[Mapping]] = {}
+        for r in rows:
+            label = ", ".join(f"{k.rsplit('.', 1)[-1]} = {_compact(r.get(k))}" for k in others)
+            groups.setdefault(label, []).append(r)
+        fig = Figure(figsize=(4.3 * cols, 3.3 * nrows), dpi=DPI, layout="constrained")
+        axes = np.atleast_1d(fig.subplots(nrows, cols)).ravel()
+        seeded = any(r.get("seed") not in (None, "") for r in rows) and key != "seed"
+        for ax, metric in zip(axes, present, strict=False):
+            crossed = False
+            for g, (label, members) in enumerate(groups.items()):
+                by_x: dict[float, list[float]] = {}
+                bad = []
+                for r in members:
+                    y = _number_or_none(r.get(metric))
+                    if y is None:
+                        continue
+                    if r.get("status") == "complete":
+                        by_x.setdefault(x_of(r), []).append(y)
+                    else:
+                        bad.append((x_of(r), y))
+                xs = sorted(by_x)
+                style = _style(g)
+                if xs:
+                    ax.plot(
+                        xs,
+                        [float(np.mean(by_x[x])) for x in xs],
+                        marker="o",
+                        markersize=3.5,
+                        label=label or None,
+                        **style,
+                    )
+                    if seeded:
+                        px = [x for x in xs for _ in by_x[x]]
+                        py = [y for x in xs for y in by_x[x]]
+                        ax.scatter(px, py, s=8, alpha=0.35, color=style["color"])
+                if bad:
+                    ax.scatter(
+                        [b[0] for b in bad],
+                        [b[1] for b in bad],
+                        marker="x",
+                        s=30,
+                        color="#c0392b",
+                        zorder=5,
+                        label=None if crossed else "not complete",
+                    )
+                    crossed = True
+            xv = [x_of(r) for r in rows]
+            if numeric and min(xv) > 0 and max(xv) >= 20 * min(xv):
+                ax.set_xscale("log")
+            if not numeric:
+                ax.set_xticks(
+                    range(len(categories)), labels=categories, rotation=25, fontsize=7, ha="right"
+                )
+            yv = [_number_or_none(r.get(metric)) for r in rows]
+            yv = [y for y in yv if y is not None]
+            if yv and min(yv) > 0 and max(yv) >= 100 * min(yv):
+                ax.set_yscale("log")
+            _finish(ax, metric.replace("_", " "), None, legend=True, xlabel=key)
+        for ax in axes[len(present) :]:
+            ax.set_visible(False)
+        name = "".join(c if c.isalnum() or c in "._-" else "_" for c in key)
+        paths.append(_save(fig, os.path.join(directory, f"{name}.png")))
+    return paths
