@@ -72,6 +72,27 @@ class ControlOutput(NamedTuple):
     extended: ExtendedTaskSpace
 
 
+_COMPILED = []
+
+
+def _kernel_wanted() -> bool:
+    import importlib.util
+    import os
+
+    if os.environ.get("PBVS_NO_NUMBA", "") not in ("", "0"):
+        return False
+    return importlib.util.find_spec("numba") is not None
+
+
+def _compiled_step():
+    """The compiled step, imported on first use (numba's import costs ~0.3 s), or None."""
+    if not _COMPILED:
+        from . import kernel
+
+        _COMPILED.append(kernel.controller_step if kernel.AVAILABLE else None)
+    return _COMPILED[0]
+
+
 class PassivityController:
     """u = -K N chi of (31) with the torque of (23), for any arm the ``Robot`` describes.
 
@@ -125,6 +146,9 @@ class PassivityController:
         self.secondary_gain = secondary_gain
         self.condition_limit = float(condition_limit)
         self._previous_basis: np.ndarray | None = None
+        #: Use the compiled step (kernel.py) when numba is there; False forces the numpy code.
+        self.use_kernel = _kernel_wanted()
+        self._step_fn = None
         self._prepare()
 
     def _prepare(self) -> None:
@@ -144,6 +168,29 @@ class PassivityController:
         self._all_axes = len(axes) == 6
         self._error_of = getattr(self.estimator, "estimation_error", None)
         self._prepared_for = (gains, self.reference_pose, self.estimator)
+        # Arguments of the compiled step (see kernel.py) that do not change between steps.
+        est = self.estimator
+        image = isinstance(est, ImageEstimator) and est.iterations == 0
+        if image:
+            pts = est._features
+            P_h, minus_skew = pts.homogeneous, np.ascontiguousarray(pts.minus_skew)
+            lam, sign = est.camera.focal_length, est.camera.sign
+        else:
+            P_h, minus_skew, lam, sign = np.zeros((0, 4)), np.zeros((0, 3, 3)), 1.0, 1.0
+        w_pc, w_rc = (float(x) for x in gains.control_weight)
+        flags = [self.null_space == "dynamic", gains.inertia_shaped, image, self.secondary_direction == "projected"]
+        self._kernel_flags = np.array(flags, dtype=np.int64)
+        self._kernel_scalars = np.array([w_pc, w_rc, lam, sign, self.condition_limit])
+        self._kernel_image = image
+        self._kernel_constants = (
+            np.ascontiguousarray(axes, dtype=np.int64), self._kernel_flags, self._kernel_scalars,
+            np.ascontiguousarray(self._H_d_inv), np.ascontiguousarray(self._minus_Ad_d_inv_T),
+            np.ascontiguousarray(self._G), np.vstack([self._W_c, self._W_e, self._minus_K_e]),
+            np.ascontiguousarray(self._K_c_task), np.ascontiguousarray(gains.velocity, dtype=float),
+            P_h, minus_skew,
+        )
+        self._zeros_n = np.zeros(self.robot.n)
+        self._zeros_6 = np.zeros(6)
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
@@ -172,6 +219,10 @@ class PassivityController:
             or self.estimator is not prepared[2]
         ):
             self._prepare()
+        if self.use_kernel and self._previous_basis is not None:
+            out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
+            if out is not None:
+                return out
         robot, gains = self.robot, self.gains
         m, r = robot.m, robot.r
         M, dq = state.M, state.dq
@@ -279,6 +330,51 @@ class PassivityController:
             manipulability=math.prod(s.tolist()),
             condition_number=float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"),
             extended=ext,
+        )
+
+    def _compute_compiled(self, state, measurement, g_bar, commit) -> ControlOutput | None:
+        """``compute`` by the compiled kernel, or None where the numpy code must decide."""
+        step = self._step_fn or _compiled_step()
+        if step is None:
+            self.use_kernel = False
+            return None
+        self._step_fn = step
+        robot = self.robot
+        if self._kernel_image:
+            features, e_e_given = np.asarray(measurement, dtype=float).reshape(-1), self._zeros_6
+        else:
+            features = self._zeros_6
+            if self._error_of is not None:
+                e_e_given = self._error_of(measurement, g_bar)
+            else:
+                e_e_given = error_vector(self.estimator.error_pose(measurement, g_bar))
+        objective = self.objective
+        active = objective is not None and self.secondary_gain != 0.0 and robot.r > 0
+        if active:
+            objective_value, h, h_dot = objective.evaluate(state)
+        else:
+            objective_value = objective.value(state) if objective is not None else float("nan")
+            h = h_dot = self._zeros_n
+        # Options a user may change on a live controller are read at every call.
+        self._kernel_flags[3] = self.secondary_direction == "projected"
+        self._kernel_scalars[4] = self.condition_limit
+        res = step(
+            state.M, state.M_inv, state.C, state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
+            state.dq, self._previous_basis, g_bar.homogeneous, features, e_e_given, h, h_dot,
+            self.secondary_gain, active, *self._kernel_constants,
+        )
+        if not res[0]:
+            return None
+        (_, tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err,
+         J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, dissipation, kinetic, control_storage) = res
+        m = robot.m
+        ext = ExtendedTaskSpace(J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, m)
+        if commit:
+            self._previous_basis = Z
+        return ControlOutput(
+            tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err, xed[m:], xi[m:],
+            dissipation, kinetic, control_storage, objective_value, math.prod(s.tolist()),
+            float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"), ext,
         )
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:

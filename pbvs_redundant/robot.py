@@ -139,6 +139,7 @@ class Robot:
         self._plant = model.createData()
         # 1 above the diagonal, 1/2 on it, 0 below: M = H * M_upper + (H * M_upper)^T.
         self._upper_half = np.triu(np.ones((self.nv, self.nv)), 1) + 0.5 * np.eye(self.nv)
+        self._crba_symmetric = _crba_fills_both_triangles(model)
         self._check_dropped_axes()
 
     # ------------------------------------------------------------------ loading
@@ -334,8 +335,11 @@ class Robot:
         # Only the upper triangles of M and M^-1 are guaranteed: mirror them (the diagonal
         # is halved and doubled, which is exact).
         half = self._upper_half
-        M = data.M * half
-        M = M + M.T
+        if self._crba_symmetric:
+            M = data.M.copy()
+        else:
+            M = data.M * half
+            M = M + M.T
         M_inv = data.Minv * half
         M_inv = M_inv + M_inv.T
         # Filling __dict__ directly skips the frozen dataclass's nine guarded setattrs.
@@ -381,6 +385,19 @@ class Robot:
             f"Robot({self.name!r}, n={self.n}, m={self.m}, r={self.r}, "
             f"camera_frame={self.camera_frame!r}, task_axes={list(self.task_axes)})"
         )
+
+
+def _crba_fills_both_triangles(model: pin.Model) -> bool:
+    """Whether this Pinocchio's crba writes the whole symmetric M (4.x does; 3.x only the upper).
+
+    Checked on a fresh data at a random configuration, with the lower triangle poisoned first.
+    """
+    data = model.createData()
+    data.M[:, :] = np.nan
+    q = pin.randomConfiguration(model) if np.all(np.isfinite(model.upperPositionLimit)) else pin.neutral(model)
+    pin.crba(model, data, q)
+    M = data.M
+    return bool(np.all(np.isfinite(M)) and np.array_equal(M, M.T))
 
 
 def _check_axes(task_axes) -> tuple[str, ...]:

@@ -1,0 +1,803 @@
+"""Benchmark of the controller step, its Pinocchio floor, simulation speed, scaling and memory.
+
+Run ``python -m pbvs_redundant.bench [--quick] [--out DIR]``. It writes ``results.json``,
+``results.md`` and ``scaling.png`` into DIR (default ``benchmarks``).
+
+What is measured (issue 5):
+
+* **step**: one full controller step from (q, dq, image features, estimator state g_bar)
+  to (tau, u_e): ``Robot.update`` (kinematics, dynamics) and ``PassivityController.compute``
+  (extended task space and its rate, the image-based estimate from 4 points, the secondary
+  objective, the torque of (23)). The null-space basis is committed, as in a real loop.
+* **floor**: the Pinocchio calls that ``Robot.update`` makes (crba, generalized gravity,
+  M^-1, the Coriolis pass with its joint Jacobians and rates, the two frame Jacobians, the
+  frame placement and the reads of M, M^-1, C, N), alone, timed in the same run.
+* **reference**: the same step written plainly with numpy (``reference_step`` below:
+  ``inv(M)``, ``np.linalg.pinv``, an SVD null space, ``inv(J_e)``, a loop-built image
+  Jacobian, Pinocchio SE3 objects), the way a user would first write it.
+* simulated seconds per wall second of a Sim-I-like planar run and a Panda tracking run,
+  step cost of generated serial chains, and the peak RSS of a 60 s Panda run at 1 kHz with
+  every step recorded (in a subprocess).
+
+Timings are medians over batches, interleaved (floor, step, reference in turn) so that the
+load of other processes on the machine hits all of them alike; quote the ratios.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Single-threaded BLAS before numpy is imported (``main`` re-executes the interpreter when
+# numpy came first, as it does through ``python -m pbvs_redundant.bench``).
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+for _var in _THREAD_VARS:
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+
+from . import kernel  # noqa: E402
+from .camera import PinholeCamera  # noqa: E402
+from .chains import planar_chain_urdf, spatial_chain_urdf  # noqa: E402
+from .controller import PassivityController  # noqa: E402
+from .estimator import ImageEstimator  # noqa: E402
+from .gains import Gains  # noqa: E402
+from .obstacles import Wall  # noqa: E402
+from .robot import Robot, RobotState  # noqa: E402
+from .se3 import error_vector, make_pose  # noqa: E402
+from .simulation import Simulation  # noqa: E402
+from .target import CircleMotion, LineMotion  # noqa: E402
+from .tasks import JointLimitObjective, PostureObjective  # noqa: E402
+
+__all__ = [
+    "Case",
+    "main",
+    "make_case",
+    "pinocchio_floor",
+    "reference_step",
+    "run_benchmark",
+    "step",
+    "step_numpy",
+]
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PLANAR_URDF = os.path.join(ROOT, "urdf", "planar4.urdf")
+SQUARE = np.array([[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]])
+PAPER_K_C = [200.0, 200.0, 100.0, 100.0, 100.0, 200.0]
+PANDA_Q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+PANDA_FINGERS = ["panda_finger_joint1", "panda_finger_joint2"]
+SIM1_Q0 = [0.35, 0.52, 0.35, 0.0]
+SIM1_Q_REF = [1.39, -1.57, -0.87, 0.0]
+CHAIN_SIZES = (4, 7, 12, 20, 30)
+
+
+# ---------------------------------------------------------------------------- test cases
+@dataclass
+class Case:
+    """One controller configuration with a state to evaluate it at.
+
+    Attributes:
+        name: Label, e.g. ``"panda/dynamic"``.
+        robot, controller: The arm and its controller.
+        q, dq: The state (nq,), (nv,).
+        features: Image features (4, 2) of the target at q.
+        estimate: The estimator state g_bar_co.
+        task: Description of the task axes.
+    """
+
+    name: str
+    robot: Robot
+    controller: PassivityController
+    q: np.ndarray
+    dq: np.ndarray
+    features: np.ndarray
+    estimate: pin.SE3
+    task: str
+
+
+def _load_robot(kind: str, n: int | None = None) -> tuple[Robot, str, str]:
+    """(robot, optical axis, task description) for "planar", "panda", "chain" or "planar_chain"."""
+    if kind == "planar":
+        return Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"]), "-z", "[vx, vy, wz]"
+    if kind == "panda":
+        robot = Robot.from_example_robot_data("panda", "panda_hand_tcp", locked_joints=PANDA_FINGERS)
+        return robot, "+z", "all six axes"
+    if kind == "chain":
+        return Robot.from_urdf_string(spatial_chain_urdf(n), "camera", name=f"chain{n}"), "+z", "all six axes"
+    if kind == "planar_chain":
+        robot = Robot.from_urdf_string(
+            planar_chain_urdf(n), "camera", task_axes=["vx", "vy", "wz"], name=f"planar{n}"
+        )
+        return robot, "-z", "[vx, vy, wz]"
+    raise ValueError(f"unknown robot kind {kind!r}")
+
+
+def _default_state(robot: Robot, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(7)
+    if kind == "planar":
+        q = np.array(SIM1_Q0)
+    elif kind == "panda":
+        q = PANDA_Q0.copy()
+    else:  # a generated chain: a bent, well-conditioned posture
+        for _ in range(100):
+            q = rng.uniform(-1.0, 1.0, robot.nv)
+            J = robot.frame_jacobian(q)[robot.axes]
+            s = np.linalg.svd(J, compute_uv=False)
+            if s[-1] > 1e-2 * s[0]:
+                break
+    dq = 0.3 * np.sin(np.arange(1, robot.nv + 1))
+    return q, dq
+
+
+def make_case(kind: str, null_space: str = "dynamic", n: int | None = None, robot=None) -> Case:
+    """A benchmark case: the arm, paper-like gains, image estimator on 4 points, an objective.
+
+    All use the posture objective (q_ref of Sim. I for the planar arm, q0 + 0.2 rad for the
+    Panda, zero for generated chains) with K_2nd = 1, so grad H and its rate enter every step.
+    """
+    if robot is None:
+        robot, axis, task = _load_robot(kind, n)
+    else:
+        axis = "-z" if robot.m == 3 else "+z"
+        task = "[vx, vy, wz]" if robot.m == 3 else "all six axes"
+    sign = 1.0 if axis == "+z" else -1.0
+    camera = PinholeCamera(0.01, axis)
+    depth = 0.81 if kind == "planar" else 0.5
+    reference = make_pose([0, 0, sign * depth])
+    gains = Gains.create(robot.n, K_xi=20.0, K_c=PAPER_K_C, K_e=50.0, W_c=0.1, W_e=1.0)
+    if kind == "planar":
+        reference_posture = np.array(SIM1_Q_REF)
+    elif kind == "panda":
+        reference_posture = PANDA_Q0 + 0.2
+    else:
+        reference_posture = np.zeros(robot.n)
+    objective = PostureObjective(robot, reference_posture)
+    estimator = ImageEstimator(camera, SQUARE)
+    controller = PassivityController(robot, gains, reference, estimator, null_space, objective, 1.0)
+    q, dq = _default_state(robot, kind)
+    if robot.m == 3:  # keep the errors in the task plane
+        g_co = make_pose([0.02, -0.015, sign * depth], [0, 0, 0.15])
+        g_bar = make_pose([0.01, 0.01, sign * depth], [0, 0, 0.05])
+    else:
+        g_co = make_pose([0.02, -0.015, sign * depth + 0.01], [0.05, -0.03, 0.15])
+        g_bar = make_pose([0.01, 0.01, sign * depth], [0.0, 0.02, 0.05])
+    features = estimator.measure(g_co)
+    name = f"{kind}{'' if n is None else n}/{null_space}"
+    return Case(name, robot, controller, q, dq, features, g_bar, task)
+
+
+# ---------------------------------------------------------------------------- the three timed functions
+def step(case: Case):
+    """One optimized controller step: (q, dq, features, g_bar) -> ControlOutput (tau, u_e, ...).
+
+    Compiled (kernel.py) when numba is installed and ``case.controller.use_kernel`` is True.
+    """
+    state = case.robot.update(case.q, case.dq)
+    return case.controller.compute(state, case.features, case.estimate)
+
+
+def step_numpy(case: Case):
+    """The same step by the numpy code (the fallback without numba)."""
+    ctrl = case.controller
+    flag, ctrl.use_kernel = ctrl.use_kernel, False
+    try:
+        return step(case)
+    finally:
+        ctrl.use_kernel = flag
+
+
+def pinocchio_floor(case: Case) -> None:
+    """The Pinocchio calls of ``Robot.update`` alone (what no Python code can avoid)."""
+    robot = case.robot
+    model, data, fid, q, dq = robot.model, robot.data, robot.camera_frame_id, case.q, case.dq
+    pin.crba(model, data, q)
+    pin.computeGeneralizedGravity(model, data, q)
+    pin.computeMinverse(model, data, q)
+    pin.computeCoriolisMatrix(model, data, q, dq)
+    pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+    pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
+    pin.updateFramePlacement(model, data, fid)
+    data.M, data.Minv, data.C, data.g  # noqa: B018 - the reads are part of the cost
+
+
+def _symmetric(upper: np.ndarray) -> np.ndarray:
+    U = np.triu(upper)
+    return U + np.triu(U, 1).T
+
+
+def reference_step(case: Case, previous_basis: np.ndarray | None = None) -> dict:
+    """The same step written plainly with numpy, as a user would first write it.
+
+    Returns a dict with torque, estimator_input and the intermediate quantities, and
+    ``basis`` for the next call. It reads the controller's gains and options but none of
+    its code.
+    """
+    robot, ctrl = case.robot, case.controller
+    model, data, fid = robot.model, robot._scratch, robot.camera_frame_id
+    q, dq = case.q, case.dq
+    gains = ctrl.gains
+    axes, m = robot.axes, robot.m
+
+    # Kinematics and dynamics.
+    pin.computeAllTerms(model, data, q, dq)
+    pin.computeCoriolisMatrix(model, data, q, dq)
+    pin.computeJointJacobiansTimeVariation(model, data, q, dq)
+    pin.updateFramePlacements(model, data)
+    M = _symmetric(data.M)
+    M_inv = np.linalg.inv(M)
+    C = data.C.copy()
+    g = pin.computeGeneralizedGravity(model, data, q).copy()
+    J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+    J6_dot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
+    g_wc = pin.SE3(data.oMf[fid])
+
+    # Image-based estimate of [4]: f = lambda / d [x, y], image Jacobian built point by point.
+    cam = ctrl.estimator.camera
+    g_bar = case.estimate
+    points = ctrl.estimator.points
+    f_bar = []
+    Jf = np.zeros((2 * len(points), 6))
+    for i, P in enumerate(points):
+        p = g_bar.rotation @ P + g_bar.translation
+        x, y, z = p
+        depth = cam.sign * z
+        f_bar += [cam.focal_length * x / depth, cam.focal_length * y / depth]
+        dfdp = cam.focal_length / depth * np.array([[1.0, 0.0, -x / z], [0.0, 1.0, -y / z]])
+        skew_P = np.array([[0.0, -P[2], P[1]], [P[2], 0.0, -P[0]], [-P[1], P[0], 0.0]])
+        Jf[2 * i : 2 * i + 2, :3] = dfdp @ g_bar.rotation
+        Jf[2 * i : 2 * i + 2, 3:] = -dfdp @ g_bar.rotation @ skew_P
+    xi_e = np.linalg.pinv(Jf) @ (case.features.reshape(-1) - np.array(f_bar))
+    e_e = error_vector(pin.exp6(xi_e))
+
+    # Visual errors and passivity outputs (26).
+    g_d = ctrl.reference_pose
+    g_ec = g_d.inverse() * g_bar
+    e_c = error_vector(g_ec)
+    W_c = np.diag(gains.W_c)
+    W_e = np.diag(gains.W_e)
+    Ad_d_inv = g_d.inverse().action
+    nu_c = -Ad_d_inv.T @ W_c @ e_c
+    R_ec = g_ec.rotation
+    Ad_R = np.block([[R_ec, np.zeros((3, 3))], [np.zeros((3, 3)), R_ec]])
+    nu_e = Ad_R.T @ W_c @ e_c - W_e @ e_e
+    u_d6 = -np.diag(gains.control) @ nu_c
+    u_e = -np.diag(gains.estimation) @ nu_e
+    V_bar = -(g_bar.inverse().action @ (J6 @ dq)) + u_e
+    v, w = V_bar[:3], V_bar[3:]
+    e_c_dot = np.concatenate([R_ec @ v, 0.5 * (np.trace(R_ec) * np.eye(3) - R_ec.T) @ w])
+    u_d6_dot = -np.diag(gains.control) @ (-Ad_d_inv.T @ W_c @ e_c_dot)
+
+    # Null space by SVD, kept continuous, and the extended task space.
+    S = np.eye(6)[axes]
+    J, J_dot = S @ J6, S @ J6_dot
+    _, s, Vt = np.linalg.svd(J)
+    Z = Vt[m:]
+    if previous_basis is not None and len(Z):
+        U_, _, Vt_ = np.linalg.svd(previous_basis @ Z.T)
+        Z = U_ @ Vt_ @ Z
+    J_pinv = np.linalg.pinv(J)
+    Z_dot = -Z @ J_dot.T @ J_pinv.T
+    if ctrl.null_space == "dynamic":
+        M_dot = C + C.T
+        A = Z @ M @ Z.T
+        A_dot = Z_dot @ M @ Z.T + Z @ M_dot @ Z.T + Z @ M @ Z_dot.T
+        J_n = np.linalg.inv(A) @ Z @ M
+        J_n_dot = np.linalg.inv(A) @ (Z_dot @ M + Z @ M_dot - A_dot @ J_n)
+    else:
+        J_n, J_n_dot = Z, Z_dot
+    J_e = np.vstack([J, J_n])
+    J_e_dot = np.vstack([J_dot, J_n_dot])
+    J_e_inv = np.linalg.inv(J_e)
+    J_e_inv_dot = -J_e_inv @ J_e_dot @ J_e_inv
+
+    # Secondary objective (18).
+    state = RobotState(q, dq, M, M_inv, C, g, J6, J6_dot, g_wc)
+    h = ctrl.objective.gradient(state)
+    h_dot = ctrl.objective.gradient_rate(state, h)
+    D, D_dot = (Z, Z_dot) if ctrl.secondary_direction == "projected" else (J_n, J_n_dot)
+    xnd = ctrl.secondary_gain * D @ h
+    xnd_dot = ctrl.secondary_gain * (D_dot @ h + D @ h_dot)
+
+    # Torque (23) through (20).
+    xed = np.concatenate([S @ u_d6, xnd])
+    xed_dot = np.concatenate([S @ u_d6_dot, xnd_dot])
+    qd_dot = J_e_inv @ xed
+    qd_ddot = J_e_inv @ xed_dot + J_e_inv_dot @ xed
+    xi = J_e @ dq - xed
+    if gains.inertia_shaped:
+        damping = -gains.velocity[0] * M @ (dq - qd_dot)
+    else:
+        damping = -J_e.T @ np.diag(gains.velocity) @ xi
+    tau = M @ qd_ddot + C @ qd_dot + g - J6.T @ nu_c + damping
+    return {
+        "torque": tau,
+        "estimator_input": u_e,
+        "estimate_velocity": V_bar,
+        "control_error": e_c,
+        "estimation_error": e_e,
+        "velocity_error": xi,
+        "desired_velocity": xed,
+        "desired_acceleration": xed_dot,
+        "inverse": J_e_inv,
+        "inverse_rate": J_e_inv_dot,
+        "singular_values": s,
+        "M_inv": M_inv,
+        "basis": Z,
+    }
+
+
+# ---------------------------------------------------------------------------- timing
+def _time_interleaved(functions: dict, batches: int, per_batch: int, warmup: int = 50) -> dict:
+    """Median and min over ``batches`` of the mean time per call [us], interleaved."""
+    for f in functions.values():
+        for _ in range(warmup):
+            f()
+    samples = {k: [] for k in functions}
+    clock = time.perf_counter
+    for _ in range(batches):
+        for key, f in functions.items():
+            t0 = clock()
+            for _ in range(per_batch):
+                f()
+            samples[key].append((clock() - t0) / per_batch * 1e6)
+    return {k: {"median_us": statistics.median(v), "min_us": min(v)} for k, v in samples.items()}
+
+
+def bench_steps(quick: bool) -> list[dict]:
+    batches, per_batch = (15, 20) if quick else (60, 50)
+    rows = []
+    for kind in ("planar", "panda"):
+        for null_space in ("dynamic", "svd"):
+            case = make_case(kind, null_space)
+            step(case)  # commit a basis, as a running loop has one
+            basis = case.controller._previous_basis
+            functions = {
+                "floor": lambda c=case: pinocchio_floor(c),
+                "step": lambda c=case: step(c),
+                "numpy": lambda c=case: step_numpy(c),
+                "reference": lambda c=case, b=basis: reference_step(c, b),
+            }
+            t = _time_interleaved(functions, batches, per_batch)
+            rows.append(
+                {
+                    "case": case.name,
+                    "robot": case.robot.name,
+                    "n": case.robot.n,
+                    "m": case.robot.m,
+                    "r": case.robot.r,
+                    "task": case.task,
+                    "null_space": null_space,
+                    "objective": case.controller.objective.name,
+                    "compiled": bool(case.controller.use_kernel and kernel.AVAILABLE),
+                    "step_us": t["step"]["median_us"],
+                    "step_min_us": t["step"]["min_us"],
+                    "numpy_step_us": t["numpy"]["median_us"],
+                    "floor_us": t["floor"]["median_us"],
+                    "floor_min_us": t["floor"]["min_us"],
+                    "reference_us": t["reference"]["median_us"],
+                    "step_over_floor": t["step"]["median_us"] / t["floor"]["median_us"],
+                    "reference_over_step": t["reference"]["median_us"] / t["step"]["median_us"],
+                }
+            )
+    return rows
+
+
+def bench_scaling(quick: bool) -> list[dict]:
+    batches, per_batch = (8, 10) if quick else (30, 30)
+    rows = []
+    for n in CHAIN_SIZES:
+        if n < 6:
+            # A 3D chain with fewer than 6 joints has r = n - 6 < 0 for the position +
+            # orientation task, and it moves the camera along every axis, so no axis can be
+            # dropped either: the n = 4 row is the planar 4-link chain with [vx, vy, wz].
+            kind, label = "planar_chain", f"planar chain, [vx, vy, wz] (3D task impossible: r = {n - 6})"
+        else:
+            kind, label = "chain", "3D chain, all six axes"
+        case = make_case(kind, "dynamic", n)
+        step(case)
+        t = _time_interleaved(
+            {"floor": lambda c=case: pinocchio_floor(c), "step": lambda c=case: step(c),
+             "numpy": lambda c=case: step_numpy(c)},
+            batches, per_batch,
+        )
+        rows.append(
+            {
+                "n": n,
+                "m": case.robot.m,
+                "r": case.robot.r,
+                "robot": label,
+                "step_us": t["step"]["median_us"],
+                "numpy_step_us": t["numpy"]["median_us"],
+                "floor_us": t["floor"]["median_us"],
+                "step_over_floor": t["step"]["median_us"] / t["floor"]["median_us"],
+            }
+        )
+    return rows
+
+
+# ---------------------------------------------------------------------------- simulations
+def sim1_like(duration: float = 10.0) -> Simulation:
+    """The planar Sim. I set-up of configs/paper_sim1_obstacle.yaml, built with the core API."""
+    robot = Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"])
+    camera = PinholeCamera(0.01, "-z")
+    gains = Gains.create(4, K_xi=20.0, K_c=PAPER_K_C, K_e=50.0, W_c=0.1, W_e=1.0)
+    estimator = ImageEstimator(camera, SQUARE)
+    controller = PassivityController(
+        robot, gains, make_pose([0, 0, -0.81]), estimator, "dynamic",
+        PostureObjective(robot, SIM1_Q_REF), 2.0, secondary_direction="paper",
+    )
+    motion = LineMotion([0.0, -0.2, 0.0], [0.0, 0.0, 0.5], duration=min(5.0, duration))
+    wall = Wall([1.8, 0.9, 0.0], [-1.0, 0.0, 0.0], name="wall", size=(2.2, 0.5))
+    return Simulation(
+        robot, controller, camera, SQUARE, SIM1_Q0, make_pose([0, 0, -0.81]),
+        make_pose([0.02, -0.01, -0.81], [0, 0, 0.05]), motion=motion, duration=duration,
+        dt=1e-3, obstacles=[wall],
+    )
+
+
+def panda_tracking(duration: float = 5.0, record_every: int = 1) -> Simulation:
+    """The Panda following a target on a 5 cm circle at 1 rad/s, controller and plant at 1 kHz.
+
+    Inertia-shaped damping K_xi = 20 M_e keeps the fast wrist modes stable at dt = 1 ms
+    (the paper's K_xi = 20 I would need dt = 0.2 ms on this arm, see NOTES).
+    """
+    robot = Robot.from_example_robot_data("panda", "panda_hand_tcp", locked_joints=PANDA_FINGERS)
+    camera = PinholeCamera(0.01, "+z")
+    gains = Gains.create(
+        7, K_xi=20.0, K_c=[40, 40, 40, 10, 10, 10], K_e=20.0, W_c=1.0, W_e=1.0, inertia_shaped=True
+    )
+    controller = PassivityController(
+        robot, gains, make_pose([0, 0, 0.5]), ImageEstimator(camera, SQUARE), "dynamic",
+        JointLimitObjective(robot), 1.0,
+    )
+    return Simulation(
+        robot, controller, camera, SQUARE, PANDA_Q0, make_pose([0.01, -0.01, 0.5], [0, 0, 0.1]),
+        make_pose([0.0, 0.01, 0.5]), motion=CircleMotion(0.05, 1.0), duration=duration, dt=1e-3,
+        record_every=record_every,
+    )
+
+
+def bench_simulations(quick: bool) -> list[dict]:
+    runs = [("sim1_like_planar", sim1_like, 1.0 if quick else 10.0, True),
+            ("panda_tracking", panda_tracking, 0.3 if quick else 5.0, True),
+            ("sim1_like_planar (numpy code)", sim1_like, 0.3 if quick else 2.0, False)]
+    rows = []
+    for name, build, duration, compiled in runs:
+        sim = build(duration)
+        sim.controller.use_kernel = sim.controller.use_kernel and compiled
+        t0 = time.perf_counter()
+        result = sim.run()
+        wall = time.perf_counter() - t0
+        metrics = result.metrics()
+        rows.append(
+            {
+                "name": name,
+                "compiled": bool(sim.controller.use_kernel and kernel.AVAILABLE),
+                "simulated_s": duration,
+                "dt": sim.dt,
+                "steps": sim.steps,
+                "controller_evaluations": 4 * sim.steps + 1,
+                "wall_s": wall,
+                "sim_s_per_wall_s": duration / wall,
+                "wall_us_per_step": wall / sim.steps * 1e6,
+                "status": result.status,
+                "final_control_error": metrics["final_control_error"],
+                "relative_energy_balance_residual": metrics["relative_energy_balance_residual"],
+            }
+        )
+    return rows
+
+
+def _memory_child(duration: float) -> None:
+    """Subprocess body: run the Panda tracking sim recording every step; print RSS [MiB]."""
+    import resource
+
+    before = _proc_status_mib("VmHWM")
+    sim = panda_tracking(duration, record_every=1)
+    t0 = time.perf_counter()
+    result = sim.run()
+    wall = time.perf_counter() - t0
+    recorded = sum(a.nbytes for a in result.arrays.values()) / 2**20
+    print(json.dumps({
+        "rss_before_run_mib": before,
+        # VmHWM: the peak RSS of this process's own address space. ru_maxrss (KiB on Linux)
+        # also keeps the parent's peak when the parent forked this child, so it can only
+        # overstate; both are reported.
+        "peak_rss_mib": _proc_status_mib("VmHWM"),
+        "ru_maxrss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "recorded_mib": recorded, "samples": len(result), "wall_s": wall, "status": result.status,
+    }))
+
+
+def _proc_status_mib(key: str) -> float:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _kernel_child() -> None:
+    """Subprocess body: time importing the package and the first compiled step [s]."""
+    t0 = time.perf_counter()
+    case = make_case("panda", "dynamic")
+    step(case)  # the first step (sets the basis) runs the numpy code
+    t1 = time.perf_counter()
+    step(case)  # imports numba and loads (or compiles) the kernel
+    t2 = time.perf_counter()
+    print(json.dumps({"setup_s": t1 - t0, "first_compiled_step_s": t2 - t1,
+                      "compiled": bool(case.controller.use_kernel)}))
+
+
+def bench_kernel(quick: bool) -> dict:
+    """What the compiled step costs before it pays: numba import + cache load, and a full
+    compilation into an empty cache (full mode only: it takes tens of seconds)."""
+    out = {"numba": kernel.AVAILABLE}
+    if not kernel.AVAILABLE:
+        return out
+    import numba
+
+    out["numba_version"] = numba.__version__
+    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--kernel-child"]
+    env = _single_thread_env()
+    subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)  # make sure the cache is filled
+    row = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout.splitlines()[-1])
+    out["import_and_cache_load_s"] = row["first_compiled_step_s"]
+    if not quick:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as cache:
+            env["NUMBA_CACHE_DIR"] = cache
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+            out["compile_from_empty_cache_s"] = json.loads(proc.stdout.splitlines()[-1])["first_compiled_step_s"]
+    return out
+
+
+def bench_memory(quick: bool) -> dict:
+    duration = 1.0 if quick else 60.0
+    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--memory-child", str(duration)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=_single_thread_env())
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    row.update({"simulated_s": duration, "dt": 1e-3, "record_every": 1})
+    return row
+
+
+# ---------------------------------------------------------------------------- machine and output
+def machine() -> dict:
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = (float("nan"),) * 3
+    import scipy
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average_at_start": [round(x, 2) for x in load],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "pinocchio": pin.__version__,
+        "platform": platform.platform(),
+        "threads": {v: os.environ.get(v) for v in _THREAD_VARS},
+    }
+
+
+def _fmt(x, digits=1):
+    return f"{x:.{digits}f}"
+
+
+def markdown(results: dict) -> str:
+    mach = results["machine"]
+    lines = [
+        "# Benchmark results",
+        "",
+        f"Measured on {mach['cpu']}, {mach['cores']} cores (load average at start "
+        f"{mach['load_average_at_start']}: other processes share the machine, so compare the "
+        f"ratios, taken in one run), Python {mach['python']}, numpy {mach['numpy']}, "
+        f"Pinocchio {mach['pinocchio']}, single-threaded BLAS. Mode: {results['mode']}. "
+        "Produced by `python -m pbvs_redundant.bench`.",
+        "",
+        "## One controller step (q, dq, features, g_bar) -> (tau, u_e)",
+        "",
+        "Median over batches [us]. step: the package's step (compiled kernel when numba is "
+        "installed); numpy code: the same package step with the kernel off (the fallback); "
+        "floor: the Pinocchio calls of `Robot.update` alone; plain numpy: the same step written "
+        "plainly (`bench.reference_step`: inv, pinv, SVD null space, inv(J_e), loop-built image "
+        "Jacobian), which equals the package's step to 1e-9 (tests/test_bench.py).",
+        "",
+        "| case | n | m | r | step | numpy code | floor | step / floor | plain numpy | plain / step |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results["steps"]:
+        lines.append(
+            f"| {r['case']} | {r['n']} | {r['m']} | {r['r']} | {_fmt(r['step_us'])} | "
+            f"{_fmt(r['numpy_step_us'])} | {_fmt(r['floor_us'])} | {_fmt(r['step_over_floor'], 2)} | "
+            f"{_fmt(r['reference_us'])} | {_fmt(r['reference_over_step'], 2)} |"
+        )
+    lines.append("")
+    lines.append(f"Compiled kernel used: {all(r['compiled'] for r in results['steps'])}. Objective: "
+                 f"{results['steps'][0]['objective']} (K_2nd = 1); estimator: linearized image estimate "
+                 "from 4 points; the basis is committed at every step as in a running loop.")
+    lines += [
+        "",
+        "## Simulation speed (RK4, controller at every stage, every step recorded)",
+        "",
+        "| run | simulated [s] | dt [s] | wall [s] | simulated s / wall s | wall per step [us] | status |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results["simulations"]:
+        lines.append(
+            f"| {r['name']} | {r['simulated_s']:g} | {r['dt']:g} | {_fmt(r['wall_s'], 2)} | "
+            f"{_fmt(r['sim_s_per_wall_s'], 2)} | {_fmt(r['wall_us_per_step'])} | {r['status']} |"
+        )
+    lines += [
+        "",
+        "## Scaling with the number of joints (dynamic null space, joint-limit or posture objective)",
+        "",
+        "| n | m | r | arm | step [us] | numpy code [us] | floor [us] | step / floor |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results["scaling"]:
+        lines.append(
+            f"| {r['n']} | {r['m']} | {r['r']} | {r['robot']} | {_fmt(r['step_us'])} | "
+            f"{_fmt(r['numpy_step_us'])} | {_fmt(r['floor_us'])} | {_fmt(r['step_over_floor'], 2)} |"
+        )
+    sc = results["scaling_ratio_n30_over_n7"]
+    lines += ["", f"Step at n = 30 / step at n = 7: {_fmt(sc, 2)}.", ""]
+    mem = results["memory"]
+    lines += [
+        "## Memory",
+        "",
+        f"Panda tracking, {mem['simulated_s']:g} s at dt = {mem['dt']:g} s, every step recorded "
+        f"({mem['samples']} samples, {_fmt(mem['recorded_mib'])} MiB of arrays): peak RSS "
+        f"{_fmt(mem['peak_rss_mib'])} MiB ({_fmt(mem['rss_before_run_mib'])} MiB after imports and "
+        f"model loading), wall {_fmt(mem['wall_s'], 1)} s, status {mem['status']}.",
+        "",
+        "## Cost of the compiled kernel",
+        "",
+        _kernel_line(results["kernel"]),
+        "",
+        "## Targets (issue 5)",
+        "",
+        "| target | value | met |",
+        "|---|---|---|",
+    ]
+    for t in results["targets"]:
+        lines.append(f"| {t['target']} | {t['value']} | {'yes' if t['met'] else 'no'} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _kernel_line(k: dict) -> str:
+    if not k.get("numba"):
+        return "numba is not installed: every number above is the numpy code."
+    text = (f"numba {k['numba_version']}: importing numba and loading the cached kernel costs "
+            f"{_fmt(k['import_and_cache_load_s'], 2)} s once per process")
+    if "compile_from_empty_cache_s" in k:
+        text += (f"; compiling it into an empty cache (once per install) "
+                 f"{_fmt(k['compile_from_empty_cache_s'], 1)} s")
+    return text + "."
+
+
+def targets(results: dict) -> list[dict]:
+    steps = {r["case"]: r for r in results["steps"]}
+    sims = {r["name"]: r for r in results["simulations"]}
+    panda = max(steps["panda/dynamic"]["step_over_floor"], steps["panda/svd"]["step_over_floor"])
+    planar = max(steps["planar/dynamic"]["step_us"], steps["planar/svd"]["step_us"])
+    out = [
+        {"target": "Panda step <= 3 x floor", "value": f"{panda:.2f} x", "met": panda <= 3.0},
+        {"target": "planar step <= 30 us", "value": f"{planar:.1f} us", "met": planar <= 30.0},
+        {"target": "Sim I >= 10 x real time",
+         "value": f"{sims['sim1_like_planar']['sim_s_per_wall_s']:.2f} x",
+         "met": sims["sim1_like_planar"]["sim_s_per_wall_s"] >= 10.0},
+        {"target": "Panda tracking >= real time",
+         "value": f"{sims['panda_tracking']['sim_s_per_wall_s']:.2f} x",
+         "met": sims["panda_tracking"]["sim_s_per_wall_s"] >= 1.0},
+        {"target": "step(n = 30) <= 4 x step(n = 7)", "value": f"{results['scaling_ratio_n30_over_n7']:.2f} x",
+         "met": results["scaling_ratio_n30_over_n7"] <= 4.0},
+        {"target": "60 s Panda recording < 500 MB", "value": f"{results['memory']['peak_rss_mib']:.0f} MiB",
+         "met": results["memory"]["peak_rss_mib"] < 500.0},
+    ]
+    if results["mode"] == "quick":
+        out[-1]["target"] = f"{results['memory']['simulated_s']:g} s Panda recording (quick) < 500 MB"
+    return out
+
+
+def plot_scaling(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.array([r["n"] for r in rows], float)
+    fig, ax = plt.subplots(figsize=(5.0, 3.6))
+    ax.loglog(n, [r["step_us"] for r in rows], "o-", label="controller step")
+    ax.loglog(n, [r["floor_us"] for r in rows], "s--", label="Pinocchio floor")
+    ax.loglog(n, [r["step_us"] for r in rows if r["n"] == 7] * (n / 7.0), ":", color="gray", label="~ n")
+    ax.set_xlabel("joints n")
+    ax.set_ylabel("time per step [us]")
+    ax.set_xticks(n, [str(int(x)) for x in n])
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title("Step cost of generated serial chains")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_benchmark(quick: bool = False, out: str = "benchmarks") -> dict:
+    """Run every part, write results.json, results.md and scaling.png into ``out``."""
+    os.makedirs(out, exist_ok=True)
+    results = {"mode": "quick" if quick else "full", "machine": machine()}
+    results["steps"] = bench_steps(quick)
+    results["scaling"] = bench_scaling(quick)
+    by_n = {r["n"]: r["step_us"] for r in results["scaling"]}
+    results["scaling_ratio_n30_over_n7"] = by_n[30] / by_n[7]
+    results["simulations"] = bench_simulations(quick)
+    results["memory"] = bench_memory(quick)
+    results["kernel"] = bench_kernel(quick)
+    results["targets"] = targets(results)
+    with open(os.path.join(out, "results.json"), "w") as fh:
+        json.dump(results, fh, indent=2)
+    with open(os.path.join(out, "results.md"), "w") as fh:
+        fh.write(markdown(results))
+    plot_scaling(results["scaling"], os.path.join(out, "scaling.png"))
+    return results
+
+
+def _single_thread_env() -> dict:
+    env = dict(os.environ)
+    env.update({v: "1" for v in _THREAD_VARS})
+    env["PBVS_BENCH_CHILD"] = "1"
+    return env
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pbvs_redundant.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="few repetitions and short runs (a smoke test)")
+    parser.add_argument("--out", default="benchmarks", help="output folder (default: benchmarks)")
+    parser.add_argument("--memory-child", type=float, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--kernel-child", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.kernel_child:
+        _kernel_child()
+        return 0
+    if args.memory_child is not None:
+        _memory_child(args.memory_child)
+        return 0
+    results = run_benchmark(args.quick, args.out)
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    # ``python -m`` imported the package (and numpy) before this module set the thread
+    # variables: re-execute once with them in the environment so BLAS starts single-threaded.
+    if any(os.environ.get(v) != "1" for v in _THREAD_VARS) or not os.environ.get("PBVS_BENCH_CHILD"):
+        env = _single_thread_env()
+        os.execve(sys.executable, [sys.executable, "-m", "pbvs_redundant.bench", *sys.argv[1:]], env)
+    sys.exit(main())

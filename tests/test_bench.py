@@ -1,0 +1,86 @@
+"""The benchmark: its output structure in --quick mode, and that the timed step is the right one.
+
+No timing is asserted: the machine is shared and timings are noisy.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pbvs_redundant import bench
+
+FIELDS = [
+    "torque",
+    "estimator_input",
+    "estimate_velocity",
+    "control_error",
+    "estimation_error",
+    "velocity_error",
+    "desired_velocity",
+    "desired_acceleration",
+]
+
+
+@pytest.mark.parametrize("null_space", ["dynamic", "svd"])
+@pytest.mark.parametrize("kind", ["planar", "panda"])
+def test_optimized_step_equals_plain_numpy_step(kind, null_space):
+    case = bench.make_case(kind, null_space)
+    bench.step(case)  # commit a basis: the next step aligns to it, as in a running loop
+    previous = case.controller._previous_basis
+    case.dq = 1.3 * case.dq
+    out = bench.step(case)
+    ref = bench.reference_step(case, previous)
+    for field in FIELDS:
+        a, b = getattr(out, field), ref[field]
+        assert np.allclose(a, b, rtol=0.0, atol=1e-9 * max(1.0, np.abs(b).max())), field
+    for field in ["inverse", "inverse_rate", "singular_values"]:
+        a, b = getattr(out.extended, field), ref[field]
+        assert np.allclose(a, b, rtol=0.0, atol=1e-9 * max(1.0, np.abs(b).max())), field
+    assert np.allclose(ref["basis"], out.extended.basis, atol=1e-12)
+    state = case.robot.update(case.q, case.dq)
+    assert np.allclose(state.M_inv, ref["M_inv"], atol=1e-9 * np.abs(ref["M_inv"]).max())
+
+
+def test_floor_runs_the_calls_of_the_update():
+    case = bench.make_case("panda")
+    bench.pinocchio_floor(case)
+    state = case.robot.update(case.q, case.dq)
+    # The floor leaves in data exactly what the update read.
+    assert np.allclose(case.robot.data.C, state.C)
+    assert np.allclose(case.robot.data.g, state.g)
+
+
+@pytest.mark.slow
+def test_quick_benchmark_writes_complete_results(tmp_path):
+    out = tmp_path / "bench"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pbvs_redundant.bench", "--quick", "--out", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| case |" in proc.stdout
+    for name in ["results.json", "results.md", "scaling.png"]:
+        assert (out / name).is_file() and os.path.getsize(out / name) > 0, name
+    res = json.loads((out / "results.json").read_text())
+    assert res["mode"] == "quick"
+    assert res["machine"]["cores"] >= 1 and res["machine"]["cpu"]
+    assert all(v == "1" for v in res["machine"]["threads"].values())
+    cases = {r["case"] for r in res["steps"]}
+    assert cases == {"planar/dynamic", "planar/svd", "panda/dynamic", "panda/svd"}
+    for r in res["steps"]:
+        for key in ["step_us", "floor_us", "reference_us", "step_over_floor", "reference_over_step"]:
+            assert np.isfinite(r[key]) and r[key] > 0, key
+    assert [r["n"] for r in res["scaling"]] == list(bench.CHAIN_SIZES)
+    assert all(r["r"] == r["n"] - r["m"] >= 0 for r in res["scaling"])
+    assert res["scaling_ratio_n30_over_n7"] > 0
+    sims = {r["name"]: r for r in res["simulations"]}
+    assert set(sims) == {"sim1_like_planar", "panda_tracking", "sim1_like_planar (numpy code)"}
+    assert all(r["status"] == "complete" and r["sim_s_per_wall_s"] > 0 for r in sims.values())
+    assert res["memory"]["peak_rss_mib"] > 0 and res["memory"]["status"] == "complete"
+    assert len(res["targets"]) == 6 and all(isinstance(t["met"], bool) for t in res["targets"])
+    md = (out / "results.md").read_text()
+    assert res["machine"]["cpu"] in md and "Targets" in md
