@@ -84,6 +84,12 @@ def _kernel_wanted() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
+def _packed_layout(n: int, m: int):
+    from .kernel import packed_layout
+
+    return packed_layout(n, m)
+
+
 def _compiled_step():
     """The compiled step, imported on first use (numba's import costs ~0.3 s), or None."""
     if not _COMPILED:
@@ -189,6 +195,7 @@ class PassivityController:
             np.ascontiguousarray(self._K_c_task), np.ascontiguousarray(gains.velocity, dtype=float),
             P_h, minus_skew,
         )
+        self._packed = None  # the layout of the kernel's packed output, set on first use
         self._zeros_n = np.zeros(self.robot.n)
         self._zeros_6 = np.zeros(6)
 
@@ -365,27 +372,33 @@ class PassivityController:
         )
         if not res[0]:
             return None
-        (_, tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err,
-         J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, dissipation, kinetic, control_storage) = res
+        packed = res[1]
+        if self._packed is None:
+            self._packed = [(a, b, shape) for _, a, b, shape in _packed_layout(robot.n, robot.m)]
+        (tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err,
+         J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s) = [
+            packed[a:b] if len(shape) == 1 else packed[a:b].reshape(shape) for a, b, shape in self._packed
+        ]
         m = robot.m
         ext = ExtendedTaskSpace(J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, m)
         if commit:
             self._previous_basis = Z
         return ControlOutput(
             tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err, xed[m:], xi[m:],
-            dissipation, kinetic, control_storage, objective_value, math.prod(s.tolist()),
+            res[2], res[3], res[4], objective_value, math.prod(s.tolist()),
             float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"), ext,
         )
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
         """1/2 w_pe |p_ee|^2 + w_re phi(R_ee) of (27) for a (true) g_ee."""
         w_pe, w_re = self.gains.estimation_weight
-        p = estimation_error_pose.translation
-        return 0.5 * w_pe * float(p @ p) + w_re * rotation_potential(estimation_error_pose.rotation)
+        H = estimation_error_pose.homogeneous
+        p = H[:3, 3]
+        return 0.5 * w_pe * float(p @ p) + w_re * rotation_potential(H[:3, :3])
 
     def estimation_supply(self, estimation_error_pose: pin.SE3, object_velocity: np.ndarray) -> float:
         """e_e^T W_e Ad(R_ee) V_wo^b: the power the moving target feeds into (27) through (7)."""
-        e_e = error_vector(estimation_error_pose)
-        R = estimation_error_pose.rotation
+        H = estimation_error_pose.homogeneous
+        e_e = error_vector_of_matrix(H)
         w_pe, w_re = self.gains.estimation_weight
-        return w_pe * float(e_e[:3] @ (R @ object_velocity[:3])) + w_re * float(e_e[3:] @ object_velocity[3:])
+        return w_pe * float(e_e[:3] @ (H[:3, :3] @ object_velocity[:3])) + w_re * float(e_e[3:] @ object_velocity[3:])

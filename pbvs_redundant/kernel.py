@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "controller_step", "disabled"]
+__all__ = ["AVAILABLE", "controller_step", "disabled", "packed_layout"]
 
 
 def disabled() -> bool:
@@ -45,7 +45,7 @@ def _jit(f):
 
 
 #: Products larger than this many multiply-adds go to BLAS; smaller ones are plain loops.
-_BLAS_WORK = 4096
+_BLAS_WORK = 1000
 
 
 @_jit
@@ -129,20 +129,25 @@ def _cholesky(A):
 
 @_jit
 def _cho_solve(L, B):
-    """A^-1 B (n, c) from the Cholesky factor L of A."""
+    """A^-1 B (n, c) from the Cholesky factor L of A (row sweeps, contiguous inner loops)."""
     n, c = B.shape
-    X = B.copy()
-    for col in range(c):
-        for i in range(n):
-            s = X[i, col]
-            for k in range(i):
-                s -= L[i, k] * X[k, col]
-            X[i, col] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = X[i, col]
-            for k in range(i + 1, n):
-                s -= L[k, i] * X[k, col]
-            X[i, col] = s / L[i, i]
+    X = np.ascontiguousarray(B).copy()
+    for i in range(n):  # L Y = B
+        for k in range(i):
+            lik = L[i, k]
+            for j in range(c):
+                X[i, j] -= lik * X[k, j]
+        inv = 1.0 / L[i, i]
+        for j in range(c):
+            X[i, j] *= inv
+    for i in range(n - 1, -1, -1):  # L^T X = Y
+        for k in range(i + 1, n):
+            lki = L[k, i]
+            for j in range(c):
+                X[i, j] -= lki * X[k, j]
+        inv = 1.0 / L[i, i]
+        for j in range(c):
+            X[i, j] *= inv
     return X
 
 
@@ -324,7 +329,9 @@ def _step(
     M, M_inv, C, g, J6, J6_dot, dq, Zp, H_bar, features, e_e_given, h, h_dot, k2, active,
     axes, flags, scalars, H_d_inv, minus_AdT, G, vec6, K_c_task, K_xi, P_h, minus_skew,
 ):
-    """One controller evaluation; returns (ok, tau, ...) or (False, ...) to use the numpy code.
+    """One controller evaluation: (ok, packed outputs, dissipation, kinetic, control storage).
+
+    ok False (nothing computed) asks for the numpy code. The packed layout is ``packed_layout``.
 
     flags = [dynamic, inertia_shaped, image, projected]; scalars = [w_pc, w_rc, lambda,
     sign, condition guard]; vec6 = [W_c; W_e; -K_e].
@@ -334,8 +341,7 @@ def _step(
     r = n - m
     dynamic, shaped, image, projected = flags[0] != 0, flags[1] != 0, flags[2] != 0, flags[3] != 0
     w_pc, w_rc, lam, sign, cond_guard = scalars[0], scalars[1], scalars[2], scalars[3], scalars[4]
-    e1, e2 = np.empty(0), np.empty((0, 0))
-    fail = (False, e1, e1, e1, e1, e1, e1, e1, e1, e1, e1, e2, e2, e2, e2, e2, e2, e1, 0.0, 0.0, 0.0)
+    fail = (False, np.empty(0), 0.0, 0.0, 0.0)
 
     # Body Jacobian on the task axes, its SVD and the aligned null-space basis.
     J = np.empty((m, n))
@@ -482,10 +488,34 @@ def _step(
     pp = e_c[0] * e_c[0] + e_c[1] * e_c[1] + e_c[2] * e_c[2]
     control_storage = 0.5 * w_pc * pp + w_rc * (0.5 * (3.0 - trace))
     kinetic = 0.5 * np.dot(dq_err, M_dq_err)
-    return (
-        True, tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err,
-        J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, diss, kinetic, control_storage,
-    )
+    # One packed array: returning many arrays costs ~1 us each in boxing (see PACKED_LAYOUT).
+    out = np.empty(6 * n + 24 + 4 * n * n + 2 * r * n + m)
+    o = 0
+    for v in (tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err):
+        out[o : o + v.shape[0]] = v
+        o += v.shape[0]
+    for A2 in (J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot):
+        rows, cols = A2.shape
+        for i in range(rows):
+            out[o : o + cols] = A2[i]
+            o += cols
+    out[o : o + m] = s
+    return (True, out, diss, kinetic, control_storage)
+
+
+def packed_layout(n: int, m: int) -> list[tuple[str, int, int, tuple[int, ...]]]:
+    """(name, start, stop, shape) of each output in the packed array of ``controller_step``."""
+    r = n - m
+    items = [("tau", (n,)), ("u_e", (6,)), ("V_bar", (6,)), ("e_c", (6,)), ("e_e", (6,)), ("xi", (n,)),
+             ("xed", (n,)), ("xed_dot", (n,)), ("qd_dot", (n,)), ("dq_err", (n,)), ("J_e", (n, n)),
+             ("J_e_dot", (n, n)), ("J_e_inv", (n, n)), ("J_e_inv_dot", (n, n)), ("Z", (r, n)),
+             ("Z_dot", (r, n)), ("s", (m,))]
+    out, o = [], 0
+    for name, shape in items:
+        size = int(np.prod(shape))
+        out.append((name, o, o + size, shape))
+        o += size
+    return out
 
 
 controller_step = _step

@@ -110,18 +110,39 @@ class Simulation:
         self.world_object_pose = robot.camera_pose(self.q0) * self.object_pose
         self._limits = JointLimitObjective(robot) if _has_limits(robot) else None
         self._zero_torque = np.zeros(robot.nv)
+        self._target_key, self._target_memo = None, {}
         self._last_state = None
 
     @property
     def _static(self) -> bool:
         return isinstance(self.motion, StaticMotion)
 
+    def _target_at(self, t: float):
+        """(g_wo(t), V_wo(t)) of the target (V_wo None when static), memoized per t.
+
+        RK4 evaluates at t, t + h/2 twice and t + h, and the next step starts at t + h, so
+        a few entries halve the calls to the motion, which can cost as much as a controller
+        step (motions are functions of t only).
+        """
+        key = (self.motion, self.world_object_pose)
+        if self._target_key is None or self._target_key[0] is not key[0] or self._target_key[1] is not key[1]:
+            self._target_key, self._target_memo = key, {}
+        memo = self._target_memo
+        hit = memo.get(t)
+        if hit is None:
+            g_wo = self.motion.pose(t, self.world_object_pose)
+            V_wo = None if self._static else self.motion.body_velocity(t, self.world_object_pose)
+            if len(memo) >= 4:
+                del memo[next(iter(memo))]
+            hit = memo[t] = (g_wo, V_wo)
+        return hit
+
     # ------------------------------------------------------------------ one evaluation
     def _evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
         robot = self.robot
         state = robot.update(q, dq)
         self._last_state = state
-        g_wo = self.motion.pose(t, self.world_object_pose)
+        g_wo, V_wo = self._target_at(t)
         g_co = state.camera_pose.actInv(g_wo)  # g_wc^-1 g_wo
         measurement = self.controller.estimator.measure(g_co)
         out = self.controller.compute(state, measurement, g_bar, commit=commit)
@@ -145,7 +166,6 @@ class Simulation:
         else:
             V = float("nan")
         if not static:
-            V_wo = self.motion.body_velocity(t, self.world_object_pose)
             supply += self.controller.estimation_supply(g_ee, V_wo)
         return ddq, out, V, supply, g_co, g_ee, tau_d
 
