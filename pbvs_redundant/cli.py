@@ -76,15 +76,45 @@ def _add_run(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
     p.add_argument("--force", action="store_true", help="replace an existing result folder")
     p.add_argument("--no-figures", action="store_true", help="skip figures/*.png")
+    p.add_argument(
+        "--html",
+        action="store_true",
+        help="also write animation.html, a self-contained meshcat animation of the run "
+        "that opens offline (needs the viz extra)",
+    )
     _add_common(p)
     p.set_defaults(handler=_cmd_run)
 
 
-def _write_outputs(args, result, robot, directory: str) -> dict:
+def _write_outputs(args, result, robot, directory: str, experiment=None) -> dict:
     """Everything ``run`` writes into the (staging) result folder."""
     from .output import write_run
 
-    return write_run(result, directory, robot, figures=not args.no_figures)
+    metrics = write_run(result, directory, robot, figures=not args.no_figures)
+    if getattr(args, "html", False) and experiment is not None:
+        _write_html(result, experiment, os.path.join(directory, "animation.html"))
+    return metrics
+
+
+def _write_html(result, experiment, path: str) -> str:
+    """``animation.html`` of a run, with the experiment's walls (their sizes included)."""
+    return result.to_html(
+        path,
+        experiment.robot,
+        experiment.camera,
+        experiment.simulation.points,
+        experiment.controller.reference_pose,
+        experiment.obstacles,
+    )
+
+
+def _check_viewer_dependency(option: str) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("meshcat") is None:
+        raise InputError(
+            f"{option} needs the optional dependency meshcat: pip install 'pbvs_redundant[viz]'"
+        )
 
 
 def _cmd_run(args) -> int:
@@ -98,6 +128,8 @@ def _cmd_run(args) -> int:
         experiment = build_experiment(config)
     except PbvsError as exc:
         raise InputError(str(exc)) from exc
+    if getattr(args, "html", False):
+        _check_viewer_dependency("--html")
     status, message = EXIT_OK, ""
     with atomic_directory(final, args.force) as staging:
         try:
@@ -106,7 +138,7 @@ def _cmd_run(args) -> int:
             if exc.result is None:
                 raise
             result, status, message = exc.result, EXIT_FAILED, str(exc)
-        metrics = _write_outputs(args, result, experiment.robot, staging)
+        metrics = _write_outputs(args, result, experiment.robot, staging, experiment)
     if status != EXIT_OK:
         print(
             f"{PROG}: run stopped early ({result.status}): {message}; partial result in {final}",
@@ -306,6 +338,125 @@ def _cmd_batch(args) -> int:
 
 
 COMMANDS.append(_add_batch)
+
+
+# ---------------------------------------------------------------------------- view
+def _add_view(sub) -> None:
+    p = sub.add_parser(
+        "view",
+        help="play a result folder in a meshcat viewer served on 127.0.0.1",
+        description="Serve the run in RESULT_DIR (written by run, reproduce or batch) on a "
+        "loopback address and print the URL; a browser opening it plays the motion at "
+        "--speed x real time, with play/pause and a time slider under Open Controls > "
+        "Animations. The robot, camera, target and g_d are rebuilt from the folder's "
+        "config.resolved.yaml. Ctrl-C stops the server.",
+    )
+    p.add_argument("result_dir", metavar="RESULT_DIR", help="a run's result folder")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="loopback address to listen on (default 127.0.0.1; the server has no "
+        "authentication, so only 127.0.0.1, ::1 or localhost are accepted)",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=None,
+        metavar="N",
+        help="web port (default: first free from 7000)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="playback speed, 1 = real time (default 1)",
+    )
+    p.add_argument("--open", action="store_true", help="also open the URL in the default browser")
+    p.add_argument(
+        "--serve-for",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop the server after SECONDS (default: serve until Ctrl-C)",
+    )
+    _add_common(p)
+    p.set_defaults(handler=_cmd_view)
+
+
+def _load_run_folder(directory: str):
+    """The Result in ``directory`` and the Experiment rebuilt from its resolved config."""
+    from .experiment import build_experiment
+    from .result import Result
+
+    if not os.path.isdir(directory):
+        raise InputError(f"{directory}: no such result folder")
+    config_path = os.path.join(directory, "config.resolved.yaml")
+    if not os.path.isfile(config_path):
+        raise InputError(
+            f"{directory}: holds no config.resolved.yaml (is it a folder written by run?)"
+        )
+    try:
+        result = Result.load(directory)
+        experiment = build_experiment(load_config(config_path))
+    except PbvsError as exc:
+        raise InputError(str(exc)) from exc
+    return result, experiment
+
+
+def _cmd_view(args) -> int:
+    import time
+
+    from .visualization._server import check_loopback
+
+    try:
+        check_loopback(args.host)
+    except ValueError as exc:
+        raise InputError(f"--host: {exc}") from None
+    if not args.speed > 0 or args.speed == float("inf"):
+        raise InputError(f"--speed: expected a positive playback speed, got {args.speed:g}")
+    if args.port is not None and not 0 < args.port < 65536:
+        raise InputError(f"--port: expected a port number in 1..65535, got {args.port}")
+    if args.serve_for is not None and not args.serve_for > 0:
+        raise InputError(
+            f"--serve-for: expected a positive number of seconds, got {args.serve_for:g}"
+        )
+    _check_viewer_dependency("view")
+    result, experiment = _load_run_folder(args.result_dir)
+    from .visualization import serve_result
+
+    viewer = serve_result(
+        result,
+        experiment.robot,
+        experiment.camera,
+        experiment.simulation.points,
+        experiment.controller.reference_pose,
+        experiment.obstacles,
+        host=args.host,
+        port=args.port,
+        speed=args.speed,
+        open_browser=args.open,
+        block=False,
+    )
+    try:
+        if args.serve_for is None:
+            print("  Ctrl-C stops the server")
+        else:
+            print(f"  serving for {args.serve_for:g} s")
+        sys.stdout.flush()
+        deadline = None if args.serve_for is None else time.monotonic() + args.serve_for
+        while viewer.server is not None and viewer.server.alive:
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:  # the normal way to stop: not an interrupted run
+        pass
+    finally:
+        viewer.close()
+    return EXIT_OK
+
+
+COMMANDS.append(_add_view)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,11 +13,24 @@ import shutil
 import tempfile
 from contextlib import contextmanager
 
+import numpy as np
+
 from .config import dump_config
 from .exceptions import PbvsError
 from .result import Result
 
-__all__ = ["OutputError", "OutputExistsError", "atomic_directory", "check_output", "write_run"]
+__all__ = [
+    "SETTLING_TIME",
+    "OutputError",
+    "OutputExistsError",
+    "atomic_directory",
+    "check_output",
+    "tracking_metrics",
+    "write_run",
+]
+
+#: Time left to the initial transient before the tracking error while moving counts [s].
+SETTLING_TIME = 1.0
 
 
 class OutputError(PbvsError, OSError):
@@ -97,7 +110,9 @@ def write_run(result: Result, directory: str, robot=None, figures: bool = True) 
     """
     os.makedirs(directory, exist_ok=True)
     result.save(directory)
-    metrics = _json_safe(result.metrics(after=_after_motion(result)))
+    metrics = result.metrics(after=_after_motion(result))
+    metrics.update(tracking_metrics(result))
+    metrics = _json_safe(metrics)
     metrics["name"] = result.metadata.get("name", "")
     with open(os.path.join(directory, "metrics.json"), "w", encoding="utf-8") as fh:
         json.dump(metrics, fh, indent=2)
@@ -110,6 +125,35 @@ def write_run(result: Result, directory: str, robot=None, figures: bool = True) 
 
         run_figures(result, os.path.join(directory, "figures"), robot)
     return metrics
+
+
+def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> dict:
+    """The outcomes a tracking run is judged by, beyond ``Result.metrics``.
+
+    Keys: ``max_control_error_while_moving`` (max |e_c| for settling_time <= t <= the time
+    the target stops, or the end for a target that never stops; absent for a static target
+    or a run too short for the window) with its ``tracking_window`` [s];
+    ``joint_limits_violated`` (a limited joint left its range at some sample; only for
+    robots with joint limits); ``max_joint_torques`` (max |tau_i| per joint [N m or N]).
+    """
+    t = np.asarray(result["t"])
+    out: dict = {}
+    config = result.metadata.get("config") or {}
+    motion = (config.get("target") or {}).get("motion") or {}
+    if motion.get("type", "static") != "static":
+        stop = motion.get("duration")
+        stop = float(t[-1]) if stop is None else min(float(stop), float(t[-1]))
+        moving = (t >= settling_time) & (t <= stop)
+        if np.any(moving):
+            errors = np.linalg.norm(np.asarray(result["e_c"])[moving], axis=1)
+            out["max_control_error_while_moving"] = float(np.max(errors))
+            out["tracking_window"] = [float(settling_time), stop]
+    if "joint_limit_distance" in result:
+        out["joint_limits_violated"] = bool(np.min(result["joint_limit_distance"]) < 0.0)
+    tau = np.asarray(result["tau"])
+    if tau.size:
+        out["max_joint_torques"] = [float(v) for v in np.max(np.abs(tau), axis=0)]
+    return out
 
 
 def _after_motion(result: Result):
