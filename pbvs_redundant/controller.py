@@ -398,7 +398,12 @@ class PassivityController:
 
     def estimation_supply(self, estimation_error_pose: pin.SE3, object_velocity: np.ndarray) -> float:
         """e_e^T W_e Ad(R_ee) V_wo^b: the power the moving target feeds into (27) through (7)."""
-        H = estimation_error_pose.homogeneous
-        e_e = error_vector_of_matrix(H)
+        # Plain floats: a dozen products are cheaper than the numpy calls that would do them.
+        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz), _ = estimation_error_pose.homogeneous.tolist()
+        vx, vy, vz, wx, wy, wz = np.asarray(object_velocity, dtype=float).tolist()
         w_pe, w_re = self.gains.estimation_weight
-        return w_pe * float(e_e[:3] @ (H[:3, :3] @ object_velocity[:3])) + w_re * float(e_e[3:] @ object_velocity[3:])
+        linear = px * (r00 * vx + r01 * vy + r02 * vz) + py * (r10 * vx + r11 * vy + r12 * vz) + pz * (
+            r20 * vx + r21 * vy + r22 * vz
+        )
+        angular = 0.5 * ((r21 - r12) * wx + (r02 - r20) * wy + (r10 - r01) * wz)
+        return float(w_pe * linear + w_re * angular)
