@@ -337,23 +337,36 @@ def reference_step(case: Case, previous_basis: np.ndarray | None = None) -> dict
 
 # ---------------------------------------------------------------------------- timing
 def _time_interleaved(functions: dict, batches: int, per_batch: int, warmup: int = 50) -> dict:
-    """Median and min over ``batches`` of the mean time per call [us], interleaved."""
-    for f in functions.values():
+    """Median and min over ``batches`` of the mean time per call [us], interleaved.
+
+    Each function's batch is sized to last about as long as ``per_batch`` calls of the
+    slowest one, so that a preemption by another process is as likely in every batch and
+    the medians stay comparable on a loaded machine.
+    """
+    clock = time.perf_counter
+    estimate = {}
+    for key, f in functions.items():
         for _ in range(warmup):
             f()
+        t0 = clock()
+        for _ in range(20):
+            f()
+        estimate[key] = (clock() - t0) / 20
+    duration = per_batch * max(estimate.values())
+    counts = {k: max(1, int(round(duration / max(v, 1e-9)))) for k, v in estimate.items()}
     samples = {k: [] for k in functions}
-    clock = time.perf_counter
     for _ in range(batches):
         for key, f in functions.items():
+            count = counts[key]
             t0 = clock()
-            for _ in range(per_batch):
+            for _ in range(count):
                 f()
-            samples[key].append((clock() - t0) / per_batch * 1e6)
+            samples[key].append((clock() - t0) / count * 1e6)
     return {k: {"median_us": statistics.median(v), "min_us": min(v)} for k, v in samples.items()}
 
 
 def bench_steps(quick: bool) -> list[dict]:
-    batches, per_batch = (15, 20) if quick else (60, 50)
+    batches, per_batch = (15, 5) if quick else (101, 10)
     rows = []
     for kind in ("planar", "panda"):
         for null_space in ("dynamic", "svd"):
@@ -385,6 +398,7 @@ def bench_steps(quick: bool) -> list[dict]:
                     "floor_min_us": t["floor"]["min_us"],
                     "reference_us": t["reference"]["median_us"],
                     "step_over_floor": t["step"]["median_us"] / t["floor"]["median_us"],
+                    "step_over_floor_best_batches": t["step"]["min_us"] / t["floor"]["min_us"],
                     "reference_over_step": t["reference"]["median_us"] / t["step"]["median_us"],
                 }
             )
@@ -392,7 +406,7 @@ def bench_steps(quick: bool) -> list[dict]:
 
 
 def bench_scaling(quick: bool) -> list[dict]:
-    batches, per_batch = (8, 10) if quick else (30, 30)
+    batches, per_batch = (8, 5) if quick else (61, 10)
     rows = []
     for n in CHAIN_SIZES:
         if n < 6:
@@ -623,20 +637,22 @@ def markdown(results: dict) -> str:
         "",
         "## One controller step (q, dq, features, g_bar) -> (tau, u_e)",
         "",
-        "Median over batches [us]. step: the package's step (compiled kernel when numba is "
+        "Median over batches [us] (best batches: the ratio of the fastest batches, the least "
+        "disturbed by other processes). step: the package's step (compiled kernel when numba is "
         "installed); numpy code: the same package step with the kernel off (the fallback); "
         "floor: the Pinocchio calls of `Robot.update` alone; plain numpy: the same step written "
         "plainly (`bench.reference_step`: inv, pinv, SVD null space, inv(J_e), loop-built image "
         "Jacobian), which equals the package's step to 1e-9 (tests/test_bench.py).",
         "",
-        "| case | n | m | r | step | numpy code | floor | step / floor | plain numpy | plain / step |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| case | n | m | r | step | numpy code | floor | step / floor | (best batches) | plain numpy | plain / step |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results["steps"]:
         lines.append(
             f"| {r['case']} | {r['n']} | {r['m']} | {r['r']} | {_fmt(r['step_us'])} | "
             f"{_fmt(r['numpy_step_us'])} | {_fmt(r['floor_us'])} | {_fmt(r['step_over_floor'], 2)} | "
-            f"{_fmt(r['reference_us'])} | {_fmt(r['reference_over_step'], 2)} |"
+            f"{_fmt(r['step_over_floor_best_batches'], 2)} | {_fmt(r['reference_us'])} | "
+            f"{_fmt(r['reference_over_step'], 2)} |"
         )
     lines.append("")
     lines.append(f"Compiled kernel used: {all(r['compiled'] for r in results['steps'])}. Objective: "
