@@ -748,15 +748,19 @@ def plot_scaling(rows: list[dict], path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     n = np.array([r["n"] for r in rows], float)
     fig, ax = plt.subplots(figsize=(5.0, 3.6))
     ax.loglog(n, [r["step_us"] for r in rows], "o-", label="controller step")
+    if all("numpy_step_us" in r for r in rows):
+        ax.loglog(n, [r["numpy_step_us"] for r in rows], "^-", label="numpy code (no numba)")
     ax.loglog(n, [r["floor_us"] for r in rows], "s--", label="Pinocchio floor")
     ax.loglog(n, [r["step_us"] for r in rows if r["n"] == 7] * (n / 7.0), ":", color="gray", label="~ n")
     ax.set_xlabel("joints n")
     ax.set_ylabel("time per step [us]")
     ax.set_xticks(n, [str(int(x)) for x in n])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
     ax.set_title("Step cost of generated serial chains")
