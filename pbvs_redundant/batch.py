@@ -14,12 +14,18 @@ A sweep file (YAML) names a base experiment and the values to vary::
       zip:                       # lists of one length, advanced together (crossed with grid)
         target.motion.velocity: [[0, -0.1, 0], [0, -0.2, 0]]
         target.motion.duration: [5.0, 2.5]
-    seeds: 3                     # or a list of integers [0, 4, 7]: each point once per seed
-    random:                      # what a seed randomises (needs seeds)
+    seeds: 3                     # or a list of integers [0, 4, 7]: each point once per
+                                 # seed; a seed sets simulation.seed (the pixel noise)
+    random:                      # and perturbs these resolved values (needs seeds)
       estimator.initial_pose.position: {normal: 0.01}   # + N(0, 0.01^2) on each entry
       estimator.initial_pose.rpy: {uniform: 0.05}       # + U(-0.05, 0.05) on each entry
     summary:
       metrics: [max_control_error, final_control_error] # plotted; summary.csv has them all
+      against: [controller.K_xi]                        # plotted against (default: all)
+
+``zip`` may also be a list of groups (each advanced on its own, the groups crossed), and
+``sweep`` a list of blocks, each with its own grid and zip: the runs of all blocks, a
+run that several blocks give (the base point of a one-factor-at-a-time study) run once.
 
 Key paths are those of ``--set`` (``obstacles.0.point``). Grid, zip and ``set`` values
 are applied to the base as written, before validation, so defaults that follow another
@@ -64,7 +70,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -126,6 +132,7 @@ class RunSpec:
         label: Readable name made from the values, e.g. ``K_xi=10_gain=2_seed=1``.
         digest: Short hash of the resolved config (``name``, ``description`` excluded).
         config: The validated config; its ``name`` is the folder name.
+        blocks: The sweep blocks the run belongs to (a list of blocks under ``sweep``).
     """
 
     index: int
@@ -134,6 +141,7 @@ class RunSpec:
     label: str
     digest: str
     config: ExperimentConfig
+    blocks: tuple[int, ...] = (0,)
 
     @property
     def folder(self) -> str:
@@ -152,6 +160,9 @@ class Sweep:
         seeded: Whether the sweep has ``seeds``.
         runs: Every run, in sweep order.
         metrics: Metrics drawn in the summary plots.
+        against: Swept keys the plots are drawn against (None: every swept key).
+        blocks: (keys, groups) of each block of ``sweep``; groups are the keys that vary
+            together (each grid key alone, each zip group).
     """
 
     name: str
@@ -160,6 +171,8 @@ class Sweep:
     seeded: bool
     runs: tuple[RunSpec, ...]
     metrics: tuple[str, ...] = DEFAULT_SUMMARY_METRICS
+    against: tuple[str, ...] | None = None
+    blocks: tuple[tuple[tuple[str, ...], tuple[tuple[str, ...], ...]], ...] = ()
 
 
 def _fail(path: str, message: str) -> ConfigError:
@@ -412,66 +425,128 @@ def _expand(raw, base_dir, default_name: str, source: str) -> Sweep:
         raise _fail("base", f"expected a config file path or an inline config, got {_short(base)}")
 
     fixed = _mapping(top.get("set") or {}, "set")
-    sweep = _mapping(top.get("sweep") or {}, "sweep")
-    for key in sweep:
-        if key not in ("grid", "zip"):
-            raise _fail(f"sweep.{key}", "unknown key; valid keys here: grid, zip")
-    grid = _value_lists(sweep.get("grid") or {}, "sweep.grid")
-    zipped = _value_lists(sweep.get("zip") or {}, "sweep.zip")
-    lengths = {len(v) for v in zipped.values()}
-    if len(lengths) > 1:
-        sizes = ", ".join(f"{k}: {len(v)}" for k, v in zipped.items())
-        raise _fail("sweep.zip", f"the lists must have one length, got {sizes}")
-    both = set(grid) & set(zipped)
-    if both:
-        raise _fail(f"sweep.zip.{sorted(both)[0]}", "is swept in grid too")
+    raw_sweep = top.get("sweep") or {}
+    if isinstance(raw_sweep, list):
+        blocks = [_block(b, f"sweep[{j}]") for j, b in enumerate(raw_sweep)]
+    else:
+        blocks = [_block(raw_sweep, "sweep")]
     seeds = _seeds(top.get("seeds"))
     random_items = _random_items(top.get("random") or {})
     if random_items and seeds is None:
         raise _fail("random", "needs seeds: (a count or a list) to draw from")
+    if seeds is not None:
+        for block in blocks:
+            if "simulation.seed" in block.keys:
+                raise _fail(
+                    f"{block.origin['simulation.seed']}.simulation.seed", "is set by seeds:"
+                )
     summary = _mapping(top.get("summary") or {}, "summary")
     for key in summary:
-        if key != "metrics":
-            raise _fail(f"summary.{key}", "unknown key; valid keys here: metrics")
+        if key not in ("metrics", "against"):
+            raise _fail(f"summary.{key}", "unknown key; valid keys here: metrics, against")
     metrics = summary.get("metrics", list(DEFAULT_SUMMARY_METRICS))
     if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
         raise _fail("summary.metrics", f"expected a list of metric names, got {_short(metrics)}")
 
-    keys = tuple(grid) + tuple(zipped)
-    # Where each (key, value) came from, for messages: sweep.grid.K[i] / sweep.zip.K[i].
-    origin = {k: "sweep.grid" for k in grid} | {k: "sweep.zip" for k in zipped}
-    grid_points = list(itertools.product(*[list(enumerate(v)) for v in grid.values()]))
-    zip_rows = list(range(lengths.pop())) if zipped else [None]
+    keys: tuple[str, ...] = ()
+    for block in blocks:
+        keys += tuple(k for k in block.keys if k not in keys)
     shorts = _short_names(keys)
-    runs: list[RunSpec] = []
-    seen: dict[str, RunSpec] = {}
-    for point in grid_points:
-        for row in zip_rows:
-            chosen = {k: (i, v) for k, (i, v) in zip(grid, point, strict=True)}
-            if row is not None:
-                chosen |= {k: (row, zipped[k][row]) for k in zipped}
+    found: dict[str, tuple[RunSpec, set[int]]] = {}
+    for j, block in enumerate(blocks):
+        in_block: dict[str, RunSpec] = {}
+        for rows in itertools.product(*block.axes):
+            chosen = {k: iv for row in rows for k, iv in row.items()}
+            chosen = {k: chosen[k] for k in block.keys}
             for seed in seeds if seeds is not None else [None]:
                 spec = _make_run(
-                    len(runs),
+                    len(found),
                     base_raw,
                     config_dir,
                     fixed,
                     chosen,
-                    origin,
+                    block.origin,
                     seed,
                     random_items,
                     shorts,
                 )
-                other = seen.get(spec.digest)
+                other = in_block.get(spec.digest)
                 if other is not None:
                     raise _fail(
                         "sweep",
                         f"runs {other.label!r} and {spec.label!r} resolve to the same config "
                         f"(hash {spec.digest}); drop the duplicate values",
                     )
-                seen[spec.digest] = spec
-                runs.append(spec)
-    return Sweep(name, source, keys, seeds is not None, tuple(runs), tuple(metrics))
+                in_block[spec.digest] = spec
+                # A run that several blocks share (the nominal point of a one-factor-at-a-
+                # time study) is run once and belongs to each of them.
+                if spec.digest in found:
+                    found[spec.digest][1].add(j)
+                else:
+                    found[spec.digest] = (spec, {j})
+    runs = tuple(replace(spec, blocks=tuple(sorted(js))) for spec, js in found.values())
+    against = summary.get("against")
+    if against is not None:
+        if not isinstance(against, list) or not all(k in keys for k in against):
+            valid = ", ".join(keys)
+            raise _fail("summary.against", f"expected swept keys ({valid}), got {against}")
+        against = tuple(against)
+    return Sweep(
+        name,
+        source,
+        keys,
+        seeds is not None,
+        runs,
+        tuple(metrics),
+        against,
+        tuple((b.keys, b.groups) for b in blocks),
+    )
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One block of ``sweep``: its keys, the axes a run takes one row of, and origins."""
+
+    keys: tuple[str, ...]
+    groups: tuple[tuple[str, ...], ...]
+    axes: list
+    origin: dict[str, str]
+
+
+def _block(raw, path: str) -> _Block:
+    block = _mapping(raw, path)
+    for key in block:
+        if key not in ("grid", "zip"):
+            raise _fail(f"{path}.{key}", "unknown key; valid keys here: grid, zip")
+    grid = _value_lists(block.get("grid") or {}, f"{path}.grid")
+    # zip: one mapping of lists advanced together, or a list of such groups (each group
+    # advanced on its own, the groups crossed with each other and with the grid).
+    raw_zip = block.get("zip") or {}
+    groups = raw_zip if isinstance(raw_zip, list) else [raw_zip]
+    zips: list[tuple[str, dict[str, list]]] = []
+    for j, group in enumerate(groups):
+        where = f"{path}.zip[{j}]" if isinstance(raw_zip, list) else f"{path}.zip"
+        table = _value_lists(group, where)
+        lengths = {len(v) for v in table.values()}
+        if len(lengths) > 1:
+            sizes = ", ".join(f"{k}: {len(v)}" for k, v in table.items())
+            raise _fail(where, f"the lists must have one length, got {sizes}")
+        if table:
+            zips.append((where, table))
+    origin = {k: f"{path}.grid" for k in grid}
+    for where, table in zips:
+        for key in table:
+            if key in origin:
+                raise _fail(f"{where}.{key}", "is swept twice (in grid or another zip group)")
+            origin[key] = where
+    # One axis per grid key and per zip group; a run takes one row of every axis.
+    axes = [[{k: (i, v)} for i, v in enumerate(values)] for k, values in grid.items()]
+    for _, table in zips:
+        n = len(next(iter(table.values())))
+        axes.append([{k: (i, table[k][i]) for k in table} for i in range(n)])
+    keys = tuple(grid) + tuple(k for _, t in zips for k in t)
+    groups = tuple((k,) for k in grid) + tuple(tuple(t) for _, t in zips)
+    return _Block(keys, groups, axes, origin)
 
 
 def _make_run(index, base_raw, config_dir, fixed, chosen, origin, seed, random_items, shorts):
@@ -480,6 +555,8 @@ def _make_run(index, base_raw, config_dir, fixed, chosen, origin, seed, random_i
         _set_path(raw, key, json.loads(json.dumps(value)), f"set.{key}")
     for key, (i, value) in chosen.items():
         _set_path(raw, key, json.loads(json.dumps(value)), f"{origin[key]}.{key}[{i}]")
+    if seed is not None:  # a seed also seeds the simulation (the camera's pixel noise)
+        _set_path(raw, "simulation.seed", seed, "seeds")
     values = {k: v for k, (_, v) in chosen.items()}
     label = _label(values, seed, shorts)
 
@@ -777,7 +854,8 @@ def _row(
     sweep: Sweep, spec: RunSpec, folder: str, status: str, message: str, metrics: Mapping
 ) -> dict:
     row: dict[str, Any] = {"run": folder, "label": spec.label, "hash": spec.digest}
-    row.update(spec.values)
+    for key in sweep.keys:  # the swept value, or the resolved one where a block left it
+        row[key] = spec.values[key] if key in spec.values else _get_path(spec.config, key, key)
     if sweep.seeded:
         row["seed"] = spec.seed
     row["status"] = status
@@ -959,13 +1037,24 @@ def run_batch(
             log(f"{len(result.ran)} runs in {time.perf_counter() - started:.1f} s")
         from .plots import sweep_figures
 
-        result.plots = sweep_figures(
-            result.rows, _plot_keys(sweep), sweep.metrics, os.path.join(out, PLOTS_DIR)
-        )
+        for key in _plot_keys(sweep):
+            # Against a key: the runs of the blocks that sweep it, grouped by their keys.
+            blocks = [j for j, (keys, _) in enumerate(sweep.blocks) if key in keys]
+            groups = [g for j in blocks for g in sweep.blocks[j][1]]
+            members = [
+                row
+                for spec, row in zip(sweep.runs, result.rows, strict=True)
+                if not blocks or set(spec.blocks) & set(blocks)
+            ]
+            result.plots += sweep_figures(
+                members, [key], sweep.metrics, os.path.join(out, PLOTS_DIR), groups=groups
+            )
     return result
 
 
 def _plot_keys(sweep: Sweep) -> list[str]:
+    if sweep.against is not None:
+        return list(sweep.against)
     return list(sweep.keys) or (["seed"] if sweep.seeded else [])
 
 

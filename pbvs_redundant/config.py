@@ -62,6 +62,8 @@ SECONDARY_DIRECTIONS = ("projected", "paper")
 MOTION_TYPES = ("static", "line", "circle")
 OBSTACLE_TYPES = ("wall",)
 DISTURBANCE_TYPES = ("none", "constant", "sinusoid", "step")
+CONTROLLER_TYPES = ("passivity", "kinematic_pbvs")
+SIMULATION_MODES = ("continuous", "sampled")
 
 #: Feature points used when ``target.points`` is omitted: a 0.1 m square [m].
 DEFAULT_POINTS = [[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]]
@@ -221,6 +223,7 @@ def _robot(raw, path: str, base_dir: str) -> dict:
             "gravity",
             "q0",
             "dq0",
+            "plant_mass_scale",
         ),
         required=("camera_frame", "q0"),
     )
@@ -257,12 +260,30 @@ def _robot(raw, path: str, base_dir: str) -> dict:
     )
     out["q0"] = _vector(robot["q0"], _join(path, "q0"))
     out["dq0"] = _optional(robot, "dq0", None, lambda v, p: _vector(v, p), path)
+    # The plant's inertias (mass, first and second moments) times this; the controller
+    # keeps the nominal model: 1.2 is a plant 20 % heavier than the controller believes.
+    out["plant_mass_scale"] = _optional(
+        robot, "plant_mass_scale", 1.0, lambda v, p: _number(v, p, positive=True), path
+    )
     return out
 
 
 def _camera(raw, path: str) -> dict:
     camera = _mapping(raw, path)
-    _keys(camera, path, ("focal_length", "optical_axis", "image_size"))
+    _keys(
+        camera,
+        path,
+        (
+            "focal_length",
+            "optical_axis",
+            "image_size",
+            "rate",
+            "latency",
+            "pixel_noise",
+            "latency_compensation",
+        ),
+    )
+    nonnegative = lambda v, p: _number(v, p, nonnegative=True)  # noqa: E731
     return {
         "focal_length": _optional(
             camera, "focal_length", 0.01, lambda v, p: _number(v, p, positive=True), path
@@ -273,6 +294,12 @@ def _camera(raw, path: str) -> dict:
         "image_size": _optional(
             camera, "image_size", None, lambda v, p: _vector(v, p, 2, positive=True), path
         ),
+        # Sampled mode only (checked in _check_modes): images per second, delay [s], and
+        # the standard deviation of Gaussian noise on each image coordinate [m].
+        "rate": _optional(camera, "rate", None, lambda v, p: _number(v, p, positive=True), path),
+        "latency": _optional(camera, "latency", 0.0, nonnegative, path),
+        "pixel_noise": _optional(camera, "pixel_noise", 0.0, nonnegative, path),
+        "latency_compensation": _optional(camera, "latency_compensation", False, _flag, path),
     }
 
 
@@ -298,7 +325,7 @@ def _motion(raw, path: str) -> dict:
         _keys(
             motion,
             path,
-            ("type", "velocity", "angular_velocity", "duration"),
+            ("type", "velocity", "angular_velocity", "duration", "time_scale"),
             required=("velocity",),
         )
         return {
@@ -306,11 +333,21 @@ def _motion(raw, path: str) -> dict:
             "velocity": vec3(motion["velocity"], _join(path, "velocity")),
             "angular_velocity": _optional(motion, "angular_velocity", [0.0, 0.0, 0.0], vec3, path),
             "duration": _optional(motion, "duration", None, _duration, path),
+            "time_scale": _optional(motion, "time_scale", 1.0, _duration, path),
         }
     _keys(
         motion,
         path,
-        ("type", "radius", "angular_rate", "axis", "start_direction", "spin", "duration"),
+        (
+            "type",
+            "radius",
+            "angular_rate",
+            "axis",
+            "start_direction",
+            "spin",
+            "duration",
+            "time_scale",
+        ),
         required=("radius", "angular_rate"),
     )
     out = {
@@ -321,6 +358,7 @@ def _motion(raw, path: str) -> dict:
         "start_direction": _optional(motion, "start_direction", None, vec3, path),
         "spin": _optional(motion, "spin", [0.0, 0.0, 0.0], vec3, path),
         "duration": _optional(motion, "duration", None, _duration, path),
+        "time_scale": _optional(motion, "time_scale", 1.0, _duration, path),
     }
     if sum(a * a for a in out["axis"]) == 0.0:
         raise _fail(_join(path, "axis"), "expected a nonzero vector")
@@ -363,6 +401,8 @@ def _controller(raw, path: str) -> dict:
             "W_e",
             "inertia_shaped_damping",
             "condition_limit",
+            "type",
+            "K_d",
         ),
     )
 
@@ -370,6 +410,9 @@ def _controller(raw, path: str) -> dict:
         return lambda v, p: _vector(v, p, size, scalar=True, positive=True)
 
     out = {
+        "type": _optional(
+            ctrl, "type", "passivity", lambda v, p: _text(v, p, CONTROLLER_TYPES), path
+        ),
         "nullspace": _optional(
             ctrl, "nullspace", "dynamic", lambda v, p: _text(v, p, NULL_SPACES), path
         ),
@@ -383,6 +426,8 @@ def _controller(raw, path: str) -> dict:
         "condition_limit": _optional(
             ctrl, "condition_limit", 1e6, lambda v, p: _number(v, p, positive=True), path
         ),
+        # kinematic_pbvs: joint velocity-servo bandwidth k [1/s], K_d = k diag(M(q0)).
+        "K_d": _optional(ctrl, "K_d", 50.0, gain(None), path),
     }
     if out["inertia_shaped_damping"] and isinstance(out["K_xi"], list):
         raise _fail(_join(path, "K_xi"), "inertia_shaped_damping takes one scalar k (K_xi = k M_e)")
@@ -489,7 +534,19 @@ def _disturbance(raw, path: str) -> dict:
 
 def _simulation(raw, path: str) -> dict:
     sim = _mapping(raw, path)
-    _keys(sim, path, ("duration", "dt", "record_every"))
+    _keys(
+        sim,
+        path,
+        (
+            "duration",
+            "dt",
+            "record_every",
+            "mode",
+            "control_period",
+            "seed",
+            "feature_loss_timeout",
+        ),
+    )
     out = {
         "duration": _optional(
             sim, "duration", 1.0, lambda v, p: _number(v, p, positive=True), path
@@ -498,6 +555,18 @@ def _simulation(raw, path: str) -> dict:
         "record_every": _optional(
             sim, "record_every", 1, lambda v, p: _number(v, p, integer=True, positive=True), path
         ),
+        "mode": _optional(
+            sim, "mode", "continuous", lambda v, p: _text(v, p, SIMULATION_MODES), path
+        ),
+        "control_period": _optional(
+            sim, "control_period", None, lambda v, p: _number(v, p, positive=True), path
+        ),
+        "seed": _optional(
+            sim, "seed", 0, lambda v, p: _number(v, p, integer=True, nonnegative=True), path
+        ),
+        "feature_loss_timeout": _optional(
+            sim, "feature_loss_timeout", 0.1, lambda v, p: _number(v, p, nonnegative=True), path
+        ),
     }
     if out["dt"] > out["duration"]:
         raise _fail(
@@ -505,6 +574,42 @@ def _simulation(raw, path: str) -> dict:
             f"the step {out['dt']} s is longer than the duration {out['duration']} s",
         )
     return out
+
+
+def _check_modes(cfg: dict) -> None:
+    """Keys that only act in the sampled mode are refused in the continuous one."""
+    sim, cam = cfg["simulation"], cfg["camera"]
+    if sim["mode"] == "continuous":
+        for key, default in (
+            ("rate", None),
+            ("latency", 0.0),
+            ("pixel_noise", 0.0),
+            ("latency_compensation", False),
+        ):
+            if cam[key] != default:
+                raise _fail(f"camera.{key}", "acts only with simulation.mode: sampled")
+        if sim["control_period"] is not None:
+            raise _fail(
+                "simulation.control_period",
+                "acts only with simulation.mode: sampled (continuous: the law at every RK4 stage)",
+            )
+        return
+    dt = sim["dt"]
+    period = sim["control_period"] if sim["control_period"] is not None else dt
+    steps = round(period / dt)
+    if steps < 1 or abs(steps * dt - period) > 1e-9 * period:
+        raise _fail(
+            "simulation.control_period",
+            f"expected a whole multiple of simulation.dt = {dt:g} s, got {period:g} s",
+        )
+    if period > sim["duration"]:
+        raise _fail(
+            "simulation.control_period",
+            f"the period {period:g} s is longer than the duration {sim['duration']:g} s",
+        )
+    sim["control_period"] = period
+    if cam["pixel_noise"] > 0 and cfg["estimator"]["type"] != "image":
+        raise _fail("camera.pixel_noise", "needs estimator.type: image (features to add it to)")
 
 
 # ---------------------------------------------------------------------------- robot checks
@@ -530,6 +635,12 @@ def _check_against_robot(cfg: dict) -> None:
         raise _fail(
             "controller.K_xi",
             f"expected a number or {nv} numbers for {robot.name}, got {len(k_xi)}",
+        )
+    k_d = cfg["controller"]["K_d"]
+    if isinstance(k_d, list) and len(k_d) != nv:
+        raise _fail(
+            "controller.K_d",
+            f"expected a number or {nv} numbers for {robot.name}, got {len(k_d)}",
         )
     sec = cfg["secondary"]
     if sec["type"] == "posture":
@@ -558,7 +669,7 @@ _CHECK_ROBOTS_SIZE = 4
 
 def _robot_for_checks(cfg: dict) -> Robot:
     """``build_robot(cfg)``, cached: only its sizes and name are read by the checks."""
-    spec = {k: v for k, v in cfg["robot"].items() if k not in ("q0", "dq0")}
+    spec = {k: v for k, v in cfg["robot"].items() if k not in ("q0", "dq0", "plant_mass_scale")}
     stamp = os.path.getmtime(spec["urdf"]) if spec.get("urdf") else None
     key = json.dumps([spec, stamp], sort_keys=True, default=str)
     robot = _CHECK_ROBOTS.get(key)
@@ -621,6 +732,7 @@ def validate_config(
     cfg["obstacles"] = _obstacles(top.get("obstacles") or [], "obstacles")
     cfg["disturbance"] = _disturbance(top.get("disturbance") or {}, "disturbance")
     cfg["simulation"] = _simulation(top.get("simulation") or {}, "simulation")
+    _check_modes(cfg)
     if check_robot:
         _check_against_robot(cfg)
     return cfg

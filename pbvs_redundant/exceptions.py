@@ -41,3 +41,7 @@ class DivergenceError(SimulationError):
 
 class SingularityError(SimulationError):
     """The extended Jacobian became too ill-conditioned to invert safely."""
+
+
+class FeatureLossError(SimulationError):
+    """The camera lost the target: fewer than 4 features for longer than the allowed time."""

@@ -21,6 +21,7 @@ from .controller import PassivityController
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import SimulationError
 from .gains import Gains
+from .kinematic_controller import KinematicController
 from .obstacles import Wall
 from .result import Result
 from .robot import Robot
@@ -43,7 +44,8 @@ class Experiment:
 
     Attributes:
         config: The validated config it was built from.
-        robot, camera, estimator, gains, controller, motion: The core objects.
+        robot, camera, estimator, gains, controller, motion: The core objects (the
+            controller of ``controller.type``: the passivity-based law or the baseline).
         objective: The secondary objective H(q), or None.
         obstacles: Walls whose distance to the arm is recorded.
         disturbance: tau_d(t) -> (n,) [N m], or None.
@@ -56,7 +58,7 @@ class Experiment:
     estimator: ImageEstimator | ExactEstimator
     gains: Gains
     objective: SecondaryObjective | None
-    controller: PassivityController
+    controller: PassivityController | KinematicController
     motion: Motion
     obstacles: list[Wall]
     disturbance: Callable[[float], np.ndarray] | None
@@ -89,20 +91,49 @@ def pose(spec: dict) -> pin.SE3:
 
 
 def build_motion(spec: dict) -> Motion:
-    """The target motion of ``target.motion``."""
-    duration = math.inf if spec.get("duration") is None else spec["duration"]
+    """The target motion of ``target.motion``.
+
+    ``time_scale`` s plays the same path s times faster: velocities times s, the
+    duration divided by s (g_wo(t) of the scaled motion is g_wo(s t) of the given one).
+    """
+    s = float(spec.get("time_scale", 1.0))
+    duration = math.inf if spec.get("duration") is None else spec["duration"] / s
     if spec["type"] == "line":
-        return LineMotion(spec["velocity"], spec["angular_velocity"], duration)
+        velocity = [s * v for v in spec["velocity"]]
+        return LineMotion(velocity, [s * w for w in spec["angular_velocity"]], duration)
     if spec["type"] == "circle":
         return CircleMotion(
             spec["radius"],
-            spec["angular_rate"],
+            s * spec["angular_rate"],
             spec["axis"],
             spec["start_direction"],
-            spec["spin"],
+            [s * w for w in spec["spin"]],
             duration,
         )
     return StaticMotion()
+
+
+def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
+    """The plant of ``robot.plant_mass_scale``: every inertia of the arm times the scale.
+
+    Mass, centre of mass and rotational inertia scale together, so M, C and N of (19)
+    are the nominal ones times the scale. None for the nominal plant (scale 1).
+    """
+    if mass_scale == 1.0:
+        return None
+    model = robot.model.copy()
+    for i in range(1, model.njoints):
+        inertia = model.inertias[i]
+        model.inertias[i] = pin.Inertia(
+            mass_scale * inertia.mass, inertia.lever, mass_scale * inertia.inertia
+        )
+    return Robot(
+        model,
+        robot.camera_frame,
+        task_axes=robot.task_axes,
+        gravity=robot.model.gravity.linear,
+        name=f"{robot.name} (plant, masses x{mass_scale:g})",
+    )
 
 
 def build_disturbance(spec: dict, n: int) -> Callable[[float], np.ndarray] | None:
@@ -167,18 +198,34 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
         )
     objective = build_objective(cfg["secondary"], robot)
     reference = pose(cfg["reference"])
-    with wrap_errors("secondary.gain"):
-        controller = PassivityController(
-            robot,
-            gains,
-            reference,
-            estimator,
-            ctrl["nullspace"],
-            objective,
-            cfg["secondary"]["gain"],
-            ctrl["condition_limit"],
-            secondary_direction=cfg["secondary"].get("direction", "projected"),
-        )
+    with wrap_errors("robot.q0"):
+        q0 = robot.check_configuration(cfg["robot"]["q0"], "q0")
+    if ctrl.get("type", "passivity") == "kinematic_pbvs":
+        with wrap_errors("controller.K_d"):
+            controller = KinematicController(
+                robot,
+                gains,
+                reference,
+                estimator,
+                ctrl["K_d"],
+                q0,
+                objective,
+                cfg["secondary"]["gain"],
+                ctrl["condition_limit"],
+            )
+    else:
+        with wrap_errors("secondary.gain"):
+            controller = PassivityController(
+                robot,
+                gains,
+                reference,
+                estimator,
+                ctrl["nullspace"],
+                objective,
+                cfg["secondary"]["gain"],
+                ctrl["condition_limit"],
+                secondary_direction=cfg["secondary"].get("direction", "projected"),
+            )
     with wrap_errors("target.motion"):
         motion = build_motion(cfg["target"]["motion"])
     with wrap_errors("obstacles"):
@@ -195,8 +242,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             camera.check_view(g, points, what)
             robot.check_task_plane(error_vector(d_inv * g), f"{what} (relative to the reference)")
     sim_cfg = cfg["simulation"]
-    with wrap_errors("robot.q0"):
-        q0 = robot.check_configuration(cfg["robot"]["q0"], "q0")
+    plant = build_plant(robot, cfg["robot"].get("plant_mass_scale", 1.0))
     with wrap_errors("simulation"):
         simulation = Simulation(
             robot,
@@ -213,6 +259,15 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             disturbance=disturbance,
             obstacles=obstacles,
             record_every=sim_cfg["record_every"],
+            plant=plant,
+            mode=sim_cfg.get("mode", "continuous"),
+            control_period=sim_cfg.get("control_period"),
+            camera_rate=cam.get("rate"),
+            camera_latency=cam.get("latency", 0.0),
+            pixel_noise=cam.get("pixel_noise", 0.0),
+            seed=sim_cfg.get("seed", 0),
+            feature_loss_timeout=sim_cfg.get("feature_loss_timeout", 0.1),
+            latency_compensation=cam.get("latency_compensation", False),
         )
     return Experiment(
         cfg,

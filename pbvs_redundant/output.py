@@ -142,6 +142,8 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
     motion = (config.get("target") or {}).get("motion") or {}
     if motion.get("type", "static") != "static":
         stop = motion.get("duration")
+        if stop is not None:  # a motion played time_scale times faster stops that much sooner
+            stop = stop / motion.get("time_scale", 1.0)
         stop = float(t[-1]) if stop is None else min(float(stop), float(t[-1]))
         moving = (t >= settling_time) & (t <= stop)
         if np.any(moving):
@@ -161,6 +163,8 @@ def _after_motion(result: Result):
     config = result.metadata.get("config") or {}
     motion = (config.get("target") or {}).get("motion") or {}
     duration = motion.get("duration")
+    if duration is not None:
+        duration = duration / motion.get("time_scale", 1.0)
     if duration is not None and duration < result["t"][-1]:
         return float(duration)
     return None

@@ -568,14 +568,20 @@ def _compact(value) -> str:
 
 
 def sweep_figures(
-    rows: Sequence[Mapping], keys: Sequence[str], metrics: Sequence[str], directory: str
+    rows: Sequence[Mapping],
+    keys: Sequence[str],
+    metrics: Sequence[str],
+    directory: str,
+    groups: Sequence[Sequence[str]] = (),
 ) -> list[str]:
-    """One PNG per swept key: each metric (a panel) against that key's values.
+    """One PNG per key of ``keys``: each metric (a panel) against that key's values.
 
-    Rows are summary.csv rows (``batch.run_batch``). Each combination of the other swept
-    keys is one line through the mean over seeds (every seed as a faint dot); runs that
-    did not complete are red crosses at the value of their recorded prefix. Numeric keys
-    spanning a factor >= 20 get a log axis, as do metrics spanning a factor >= 100.
+    Rows are summary.csv rows (``batch.run_batch``); ``groups`` lists the swept keys that
+    vary together (a zip group), default each key alone. Each combination of the swept
+    keys outside the plotted key's group is one line through the mean over seeds (every
+    seed as a faint dot); runs that did not complete are red crosses at the value of
+    their recorded prefix. Numeric keys spanning a factor >= 20 get a log axis, as do
+    metrics spanning a factor >= 100.
     Returns the paths written (none when no metric is present).
     """
     present = [m for m in metrics if any(_number_or_none(r.get(m)) is not None for r in rows)]
@@ -596,17 +602,19 @@ def sweep_figures(
             v = row.get(key)
             return float(v) if numeric else float(categories.index(_compact(v)))
 
-        others = [k for k in keys if k not in (key, "seed")]
-        groups: dict[str, list[Mapping]] = {}
+        swept = [k for g in groups for k in g] or list(keys)
+        linked = next((set(g) for g in groups if key in g), {key})
+        others = [k for k in swept if k not in linked and k != "seed"]
+        series: dict[str, list[Mapping]] = {}
         for r in rows:
             label = ", ".join(f"{k.rsplit('.', 1)[-1]} = {_compact(r.get(k))}" for k in others)
-            groups.setdefault(label, []).append(r)
+            series.setdefault(label, []).append(r)
         fig = Figure(figsize=(4.3 * cols, 3.3 * nrows), dpi=DPI, layout="constrained")
         axes = np.atleast_1d(fig.subplots(nrows, cols)).ravel()
         seeded = any(r.get("seed") not in (None, "") for r in rows) and key != "seed"
         for ax, metric in zip(axes, present, strict=False):
             crossed = False
-            for g, (label, members) in enumerate(groups.items()):
+            for g, (label, members) in enumerate(series.items()):
                 by_x: dict[float, list[float]] = {}
                 bad = []
                 for r in members:

@@ -12,8 +12,9 @@ from .exceptions import PbvsError
 
 __all__ = ["Result"]
 
-#: Status of a result: ran to the end, or stopped early with the recorded prefix kept.
-STATUSES = ("complete", "diverged", "singular", "interrupted", "failed")
+#: Status of a result: ran to the end, or stopped early with the recorded prefix kept
+#: (``target_lost``: the sampled camera saw too few features for too long).
+STATUSES = ("complete", "diverged", "singular", "interrupted", "failed", "target_lost")
 
 
 class Result:
@@ -24,6 +25,8 @@ class Result:
         xnd_dot, xi_n (N, r); V, dissipation, dissipated, supply, supplied,
         manipulability, condition_number, objective (N,); g_co, g_co_est (N, 4, 4);
         features, features_est (N, k, 2); min_obstacle_distance (N,) with obstacles.
+        Sampled mode: visible_features, image_age [s] (N,); features_measured (N, k, 2),
+        NaN for dropped points.
 
     Attributes:
         metadata: Free-form dict (robot, gains, wall time, ...), saved as JSON.
@@ -101,7 +104,9 @@ class Result:
             "final_manipulability": float(self["manipulability"][-1]),
             "max_condition_number": float(np.max(self["condition_number"])),
             "max_torque": float(np.max(np.abs(self["tau"]))),
+            "max_joint_speed": float(np.max(np.abs(self["dq"]))),
         }
+        out.update(self._tracking_metrics())
         if "min_obstacle_distance" in self:
             out["min_obstacle_distance"] = float(np.min(self["min_obstacle_distance"]))
         if "joint_limit_distance" in self:
@@ -115,6 +120,37 @@ class Result:
         if self.message:
             out["message"] = self.message
         return out
+
+    def tracking_errors(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The true tracking error g_d^-1 g_co: position |p| (N,) [m] and angle (N,) [rad].
+
+        Unlike e_c (which uses the estimate g_bar), this is where the target really is
+        relative to where it should be. None without ``metadata["reference_pose"]``.
+        """
+        ref = self.metadata.get("reference_pose")
+        if ref is None or "g_co" not in self.arrays:
+            return None
+        D = np.asarray(ref, dtype=float)
+        G = self["g_co"]
+        R_d, p_d = D[:3, :3], D[:3, 3]
+        position = np.linalg.norm((G[:, :3, 3] - p_d) @ R_d, axis=1)
+        R = np.einsum("ji,njk->nik", R_d, G[:, :3, :3])
+        cos = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+        return position, np.arccos(cos)
+
+    def _tracking_metrics(self) -> dict:
+        errors = self.tracking_errors()
+        if errors is None or not len(errors[0]):
+            return {}
+        position, angle = errors
+        return {
+            "max_tracking_error": float(np.max(position)),
+            "rms_tracking_error": float(np.sqrt(np.mean(position**2))),
+            "max_tracking_rotation_error": float(np.max(angle)),
+            "rms_tracking_rotation_error": float(np.sqrt(np.mean(angle**2))),
+            "final_tracking_error": float(position[-1]),
+            "final_tracking_rotation_error": float(angle[-1]),
+        }
 
     # ------------------------------------------------------------------ files
     def save(self, directory: str | os.PathLike) -> str:

@@ -16,10 +16,12 @@ import pinocchio as pin
 
 from .camera import PinholeCamera
 from .controller import ControlOutput, PassivityController
+from .estimator import ExactEstimator
 from .exceptions import DivergenceError, ModelError, SingularityError, StateError
 from .obstacles import Wall
 from .result import Result
 from .robot import Robot
+from .sampling import SampledCamera, run_sampled
 from .se3 import error_vector
 from .target import Motion, StaticMotion, check_feature_points
 from .tasks import JointLimitObjective
@@ -30,6 +32,8 @@ __all__ = ["Simulation"]
 DEFAULT_VELOCITY_LIMIT = 1e3
 #: Divergence: V growing past this factor of (V(0) + supplied energy) is runaway energy.
 DEFAULT_ENERGY_FACTOR = 1e4
+#: How the controller meets the plant: at every RK4 stage, or sampled with a camera.
+SIMULATION_MODES = ("continuous", "sampled")
 
 
 class Simulation:
@@ -51,7 +55,20 @@ class Simulation:
         obstacles: Walls whose signed distance to the arm is recorded.
         record_every: Record one sample every this many steps (the final state is always recorded).
         plant: A different model for the plant (e.g. with a payload error), same joints.
-        velocity_limit, energy_factor: Divergence thresholds (see module constants).
+        velocity_limit, energy_factor: Divergence thresholds (see module constants). The
+            runaway-energy test applies only to a passive law in the continuous mode.
+        mode: ``"continuous"`` (the law at every RK4 stage) or ``"sampled"`` (the law every
+            ``control_period`` with zero-order hold, a camera at ``camera_rate``; see
+            ``sampling.py``).
+        control_period: Sampled mode: the control period [s], a whole multiple of dt
+            (default dt).
+        camera_rate: Sampled mode: images per second [Hz] (default one per control period).
+        camera_latency: Sampled mode: delay from capture to delivery [s].
+        pixel_noise: Sampled mode: std of the noise on each image coordinate [m].
+        seed: Sampled mode: seed of the noise.
+        feature_loss_timeout: Sampled mode: stop with FeatureLossError once fewer than 4
+            features have been visible for longer than this [s].
+        latency_compensation: Sampled mode: anchor each image at its capture time.
     """
 
     def __init__(
@@ -73,6 +90,14 @@ class Simulation:
         plant: Robot | None = None,
         velocity_limit: float = DEFAULT_VELOCITY_LIMIT,
         energy_factor: float = DEFAULT_ENERGY_FACTOR,
+        mode: str = "continuous",
+        control_period: float | None = None,
+        camera_rate: float | None = None,
+        camera_latency: float = 0.0,
+        pixel_noise: float = 0.0,
+        seed: int = 0,
+        feature_loss_timeout: float = 0.1,
+        latency_compensation: bool = False,
     ):
         self.robot = robot
         self.plant = plant or robot
@@ -102,6 +127,10 @@ class Simulation:
             raise StateError(f"record_every must be a positive integer, got {record_every}")
         self.velocity_limit = float(velocity_limit)
         self.energy_factor = float(energy_factor)
+        self._setup_mode(
+            mode, control_period, camera_rate, camera_latency, pixel_noise, seed,
+            feature_loss_timeout, latency_compensation,
+        )
         camera.check_view(self.object_pose, self.points, "target at t = 0")
         camera.check_view(self.estimate_pose, self.points, "initial estimate")
         d_inv = controller.reference_pose.inverse()
@@ -112,6 +141,43 @@ class Simulation:
         self._zero_torque = np.zeros(robot.nv)
         self._target_key, self._target_memo = None, {}
         self._last_state = None
+
+    def _setup_mode(self, mode, period, rate, latency, noise, seed, timeout, compensation):
+        if mode not in SIMULATION_MODES:
+            raise StateError(f"mode {mode!r} is not one of {list(SIMULATION_MODES)}")
+        self.mode = mode
+        # The runaway-energy test needs V(t) <= V(0) + supplied energy, which only the
+        # passive law in continuous time guarantees.
+        self._check_energy = mode == "continuous" and getattr(self.controller, "passive", True)
+        self.sampled_camera = None
+        if mode == "continuous":
+            return
+        period = self.dt if period is None else float(period)
+        substeps = int(round(period / self.dt))
+        if substeps < 1 or abs(substeps * self.dt - period) > 1e-9 * period:
+            raise StateError(
+                f"control_period = {period:g} s must be a whole multiple of dt = {self.dt:g} s"
+            )
+        if period > self.duration:
+            raise StateError(f"control_period = {period} s is longer than the duration")
+        for name, value in (("camera_latency", latency), ("pixel_noise", noise)):
+            if not (np.isfinite(value) and value >= 0):
+                raise StateError(f"{name} must be a finite number >= 0, got {value}")
+        if not (np.isfinite(timeout) and timeout >= 0):
+            raise StateError(f"feature_loss_timeout must be a number >= 0 [s], got {timeout}")
+        self.control_period, self.substeps = period, substeps
+        self.control_steps = int(round(self.duration / period))
+        self.feature_loss_timeout = float(timeout)
+        self.sampled_camera = SampledCamera(
+            self.camera,
+            self.points,
+            1.0 / period if rate is None else rate,
+            latency,
+            noise,
+            seed,
+            exact=isinstance(self.controller.estimator, ExactEstimator),
+            latency_compensation=compensation,
+        )
 
     @property
     def _static(self) -> bool:
@@ -177,6 +243,8 @@ class Simulation:
             progress: True for a progress bar on stderr (shown for runs longer than a
                 second), or a callback ``progress(step, steps)``.
         """
+        if self.mode == "sampled":
+            return run_sampled(self, progress)
         self.controller.reset()
         rec = _Recorder(self, self.steps // self.record_every + 2)
         h = self.dt
@@ -261,7 +329,7 @@ class Simulation:
                 self._divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
             )
         bound = self.energy_factor * (V0 + supplied_abs) + 1e-9
-        if V > bound:
+        if self._check_energy and V > bound:
             raise DivergenceError(
                 self._divergence_message(t, f"the storage V = {V:.3g} ran away from V(0) = {V0:.3g}")
             )
@@ -377,6 +445,9 @@ class _Recorder:
             "duration": sim.duration,
             "wall_time": wall_time,
             "joint_names": sim.robot.joint_velocity_names(),
+            # g_d, for the true tracking error g_d^-1 g_co of Result.metrics.
+            "reference_pose": sim.controller.reference_pose.homogeneous.tolist(),
+            "mode": sim.mode,
             "obstacles": [{"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name}
                           for w in sim.obstacles],
         }

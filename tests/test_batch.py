@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import csv
+import glob
 import json
 import os
 import signal
@@ -23,6 +25,7 @@ from pbvs_redundant.batch import (
 )
 from pbvs_redundant.cli import main
 from pbvs_redundant.config import safe_name
+from pbvs_redundant.experiment import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")
@@ -293,3 +296,39 @@ def test_ctrl_c_on_the_command_line_leaves_only_finished_folders(tmp_path):
     for name in finished:
         assert all((out / name / m).is_file() for m in FINISHED_MARKERS)
     assert not [n for n in os.listdir(out) if ".partial-" in n]
+
+
+def test_blocks_share_their_common_run_and_zip_groups_cross(tmp_path):
+    spec = {
+        "base": SIM1,
+        "set": {"simulation.duration": 0.1},
+        "sweep": [
+            {"grid": {"secondary.gain": [0, 2]}},  # the base has gain 2 and K_xi 20
+            {"grid": {"controller.K_xi": [20, 40]}},
+            {"zip": [{"controller.K_e": [40, 60]}, {"target.motion.time_scale": [1, 2]}]},
+        ],
+        "seeds": [5],
+    }
+    sweep = expand_sweep(spec, tmp_path)
+    blocks = [r.blocks for r in sweep.runs]
+    # gain = 2 and K_xi = 20 are the same config: run once, in both blocks.
+    assert blocks == [(0,), (0, 1), (1,), (2,), (2,), (2,), (2,)]
+    assert [r.values for r in sweep.runs[:3]] == [
+        {"secondary.gain": 0},
+        {"secondary.gain": 2},
+        {"controller.K_xi": 40},
+    ]
+    assert all(r.config["simulation"]["seed"] == 5 for r in sweep.runs)  # seeds seed the noise
+    assert sweep.blocks[2][1] == (("controller.K_e",), ("target.motion.time_scale",))
+
+
+SWEEPS = sorted(glob.glob(os.path.join(ROOT, "configs", "sweep_*.yaml")))
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=[os.path.basename(p) for p in SWEEPS])
+def test_shipped_sweeps_validate_and_run(path):
+    sweep = load_sweep(path)  # every run's config validated
+    assert len(sweep.runs) > 1 and sweep.against
+    config = copy.deepcopy(sweep.runs[0].config)
+    config["simulation"]["duration"] = 0.005
+    assert simulate(config).complete

@@ -22,6 +22,8 @@ from pbvs_redundant.experiment import build_experiment, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = sorted(glob.glob(os.path.join(ROOT, "configs", "**", "*.yaml"), recursive=True))
+# Sweep files (configs/sweep_*.yaml) are checked by tests/test_batch.py.
+CONFIGS = [p for p in CONFIGS if not os.path.basename(p).startswith("sweep_")]
 URDF = os.path.join(ROOT, "urdf", "planar4.urdf")
 
 BASE = {
@@ -126,7 +128,16 @@ def test_defaults_are_filled():
     assert c["robot"]["dq0"] == [0.0] * 4 and c["robot"]["gravity"] == [0.0, 0.0, -9.81]
     assert c["secondary"] == {"type": "none", "gain": 0.0}
     assert c["obstacles"] == [] and c["disturbance"] == {"type": "none"}
-    assert c["simulation"] == {"duration": 1.0, "dt": 1e-3, "record_every": 1}
+    assert c["simulation"] == {
+        "duration": 1.0,
+        "dt": 1e-3,
+        "record_every": 1,
+        "mode": "continuous",
+        "control_period": None,
+        "seed": 0,
+        "feature_loss_timeout": 0.1,
+    }
+    assert c["controller"]["type"] == "passivity" and c["robot"]["plant_mass_scale"] == 1.0
 
 
 def test_paths_are_relative_to_the_config_file(tmp_path):
