@@ -56,8 +56,12 @@ def test_panda_inertia_shaped_damping_keeps_the_identity(panda):
 
 
 def test_identity_with_disturbance_and_moving_target(planar):
-    """With w != 0 the balance still closes once the supply u^T w is counted (Lemma 1)."""
-    motion = pb.LineMotion([0.1, 0.05, 0.0], [0, 0, 0.5], duration=0.6)
+    """With w != 0 the balance still closes once the supply u^T w is counted (Lemma 1).
+
+    A smooth motion (circle): a line that stops has a velocity jump, and RK4 loses its order
+    on the step that straddles it (residual ~1e-6 V(0) there instead of ~1e-8).
+    """
+    motion = pb.CircleMotion(0.1, 2.0, spin=[0, 0, 0.5])
     sim = build_run(
         planar, PLANAR_Q0, optical_axis="-z", depth=0.81, motion=motion,
         disturbance=lambda t: np.array([3.0, -2.0, 1.0, 0.5]) * np.sin(5 * t),
