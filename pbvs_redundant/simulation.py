@@ -284,7 +284,9 @@ class Simulation:
                 E4 = pin.exp6(h * K3)
                 dq4 = dq + h * a3
                 a4, o4, _, s4, *_ = self._evaluate(
-                    t + h, pin.integrate(model, q, h * dq3), dq4, g * E4, commit=False,
+                    # (step + 1) h, not t + h: the next step's first evaluation has the same
+                    # time bit for bit, so the memoized target pose is reused.
+                    (step + 1) * h, pin.integrate(model, q, h * dq3), dq4, g * E4, commit=False,
                 )
                 K4 = pin.Jlog6(E4) @ o4.estimate_velocity
                 q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
