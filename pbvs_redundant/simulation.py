@@ -450,8 +450,8 @@ class _Recorder:
             # g_d, for the true tracking error g_d^-1 g_co of Result.metrics.
             "reference_pose": sim.controller.reference_pose.homogeneous.tolist(),
             "mode": sim.mode,
-            "obstacles": [{"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name}
-                          for w in sim.obstacles],
+            "obstacles": [{"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name,
+                           "size": list(w.size)} for w in sim.obstacles],
         }
         return Result(arrays, meta, status, message)
 

@@ -36,7 +36,7 @@ class JointLimitObjective(SecondaryObjective):
             if jm.nq != 1 or jm.nv != 1:
                 continue
             a, b = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
-            if np.isfinite(a) and np.isfinite(b) and b > a and (b - a) < 1e6:
+            if abs(a) < 1e6 and abs(b) < 1e6 and b > a:  # unbounded joints store +-1.8e308
                 iq.append(jm.idx_q)
                 iv.append(jm.idx_v)
                 lo.append(a)
