@@ -18,6 +18,7 @@ from .exceptions import (
     PbvsError,
     SimulationError,
     SingularityError,
+    SingularityWarning,
     StateError,
 )
 from .experiment import build_experiment, simulate
@@ -68,6 +69,7 @@ __all__ = [
     "Simulation",
     "SimulationError",
     "SingularityError",
+    "SingularityWarning",
     "StateError",
     "StaticMotion",
     "Wall",

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Sequence
 
@@ -138,6 +140,11 @@ def _cmd_run(args) -> int:
             if exc.result is None:
                 raise
             result, status, message = exc.result, EXIT_FAILED, str(exc)
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: keep the prefix, marked
+            result = getattr(exc, "result", None)
+            if result is None or len(result) == 0:
+                raise
+            status, message = EXIT_INTERRUPTED, str(exc)
         metrics = _write_outputs(args, result, experiment.robot, staging, experiment)
     if status != EXIT_OK:
         print(
@@ -483,10 +490,17 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f"stopped by signal {signum}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code."""
+    """Entry point; returns the exit code. SIGTERM is handled like Ctrl-C."""
     args = build_parser().parse_args(argv)
     debug = getattr(args, "debug", False)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.handler(args)
     except InputError as exc:
@@ -515,6 +529,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -45,3 +45,7 @@ class SingularityError(SimulationError):
 
 class FeatureLossError(SimulationError):
     """The camera lost the target: fewer than 4 features for longer than the allowed time."""
+
+
+class SingularityWarning(UserWarning):
+    """The arm came near a singular posture (cond(J_b) above the warning level)."""

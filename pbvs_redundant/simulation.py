@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -17,7 +18,13 @@ import pinocchio as pin
 from .camera import PinholeCamera
 from .controller import ControlOutput, PassivityController
 from .estimator import ExactEstimator
-from .exceptions import DivergenceError, ModelError, SingularityError, StateError
+from .exceptions import (
+    DivergenceError,
+    ModelError,
+    SingularityError,
+    SingularityWarning,
+    StateError,
+)
 from .obstacles import Wall
 from .result import Result
 from .robot import Robot
@@ -30,6 +37,9 @@ __all__ = ["Simulation"]
 
 #: Divergence: joint speeds past this [rad/s or m/s] are treated as a blow-up.
 DEFAULT_VELOCITY_LIMIT = 1e3
+#: Singularity: warn once when cond(J_b) first exceeds this (the controller stops at its
+#: condition_limit, 1e6 by default).
+DEFAULT_CONDITION_WARNING = 1e3
 #: Divergence: V growing past this factor of (V(0) + supplied energy) is runaway energy.
 DEFAULT_ENERGY_FACTOR = 1e4
 #: How the controller meets the plant: at every RK4 stage, or sampled with a camera.
@@ -55,7 +65,9 @@ class Simulation:
         obstacles: Walls whose signed distance to the arm is recorded.
         record_every: Record one sample every this many steps (the final state is always recorded).
         plant: A different model for the plant (e.g. with a payload error), same joints.
-        velocity_limit, energy_factor: Divergence thresholds (see module constants). The
+        velocity_limit, energy_factor: Divergence thresholds (see module constants).
+        condition_warning: Warn once (``warnings.warn`` and ``metadata["warnings"]``) when
+            cond(J_b) first exceeds this; the controller's ``condition_limit`` stops the run. The
             runaway-energy test applies only to a passive law in the continuous mode.
         mode: ``"continuous"`` (the law at every RK4 stage) or ``"sampled"`` (the law every
             ``control_period`` with zero-order hold, a camera at ``camera_rate``; see
@@ -90,6 +102,7 @@ class Simulation:
         plant: Robot | None = None,
         velocity_limit: float = DEFAULT_VELOCITY_LIMIT,
         energy_factor: float = DEFAULT_ENERGY_FACTOR,
+        condition_warning: float = DEFAULT_CONDITION_WARNING,
         mode: str = "continuous",
         control_period: float | None = None,
         camera_rate: float | None = None,
@@ -127,6 +140,7 @@ class Simulation:
             raise StateError(f"record_every must be a positive integer, got {record_every}")
         self.velocity_limit = float(velocity_limit)
         self.energy_factor = float(energy_factor)
+        self.condition_warning = float(condition_warning)
         self._setup_mode(
             mode, control_period, camera_rate, camera_latency, pixel_noise, seed,
             feature_loss_timeout, latency_compensation,
@@ -262,6 +276,14 @@ class Simulation:
                 a1, o1, V, s1, g_co, g_ee, tau_d = self._evaluate(t, q, dq, g, commit=True)
                 if V0 is None:
                     V0 = V
+                if o1.condition_number > self.condition_warning and not rec.warnings:
+                    note = (
+                        f"near a singularity at t = {t:.4f} s: cond(J_b) = {o1.condition_number:.3g} "
+                        f"(warning above {self.condition_warning:g}, stop above "
+                        f"{self.controller.condition_limit:g})"
+                    )
+                    rec.warnings.append(note)
+                    warnings.warn(note, SingularityWarning, stacklevel=2)
                 if step % self.record_every == 0 or step == self.steps:
                     rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, g_ee)
                 self._check(t, dq, V, V0, supplied_abs, o1)
@@ -318,7 +340,11 @@ class Simulation:
         if status == "complete":
             return result
         if status == "interrupted":
-            raise KeyboardInterrupt(message) from None
+            # KeyboardInterrupt stays what it is (callers and pools rely on it); the recorded
+            # prefix rides along so a caller can keep it, marked "interrupted".
+            interrupt = KeyboardInterrupt(message)
+            interrupt.result = result
+            raise interrupt from None
         cls = SingularityError if status == "singular" else DivergenceError
         raise cls(message, result=result) from error
 
@@ -379,6 +405,7 @@ class _Recorder:
     """Preallocated arrays for the samples of one run."""
 
     def __init__(self, sim: Simulation, capacity: int):
+        self.warnings: list[str] = []
         r = sim.robot
         k = sim.points.shape[0]
         self.sim = sim
@@ -446,6 +473,7 @@ class _Recorder:
             "dt": sim.dt,
             "duration": sim.duration,
             "wall_time": wall_time,
+            "warnings": list(self.warnings),
             "joint_names": sim.robot.joint_velocity_names(),
             # g_d, for the true tracking error g_d^-1 g_co of Result.metrics.
             "reference_pose": sim.controller.reference_pose.homogeneous.tolist(),

@@ -287,3 +287,28 @@ def test_unwritable_output_is_an_input_error(tmp_path, capsys):
     blocker.write_text("not a folder")
     code, _, err = run_cli(capsys, "run", SIM1, "--out", str(blocker / "sub"), *SHORT, "--quiet")
     assert code == 2 and err.count("\n") == 1 and "not a writable folder" in err
+
+
+@pytest.mark.parametrize("signum", ["SIGTERM", "SIGINT"])
+def test_signal_keeps_the_prefix_marked_interrupted(tmp_path, signum):
+    """A real signal mid-run: exit 130, and the folder holds the recorded prefix, marked."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pbvs_redundant", "run", SIM1, "--out", str(tmp_path), "--quiet",
+         "--no-figures", "--set", "simulation.duration=60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    time.sleep(6.0)  # imports, model loading, then some simulated time
+    proc.send_signal(getattr(signal, signum))
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    folders = entries(tmp_path)
+    assert folders == ["paper_sim1_obstacle"], folders  # no staging folder left behind
+    run_dir = tmp_path / folders[0]
+    result = Result.load(run_dir)
+    assert result.status == "interrupted" and 0 < result.t[-1] < 60.0
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted"
+    assert "interrupted" in err

@@ -83,3 +83,17 @@ def test_secondary_objective_changes_only_the_null_space(planar):
     b = build_run(planar, [0.35, 0.52, 0.35, 0.0], objective=objective, secondary_gain=2.0, **kw).run()
     assert not np.allclose(a.q, b.q, atol=1e-3)
     assert np.allclose(a.e_c, b.e_c, atol=2e-3 * np.abs(a.e_c).max())
+
+
+def test_near_singularity_warns_once_then_stops_past_the_limit(planar):
+    """cond(J_b) is recorded every step; a warning once past the warning level, with the time
+    and the value; past the controller's limit the run stops with the prefix kept."""
+    sim = build_run(planar, [0.35, 0.52, 0.35, 0.0], optical_axis="-z", depth=0.81, duration=0.05,
+                    condition_warning=2.0)
+    with pytest.warns(pb.SingularityWarning, match=r"near a singularity at t = 0.0000 s: cond\(J_b\) = "):
+        res = sim.run()
+    assert len(res.metadata["warnings"]) == 1 and np.all(res.condition_number > 2.0)
+    sim.controller.condition_limit = float(np.max(res.condition_number)) * 0.999
+    with pytest.raises(pb.SingularityError, match="exceeds the limit") as info, pytest.warns(pb.SingularityWarning):
+        sim.run()
+    assert info.value.result.status == "singular"
