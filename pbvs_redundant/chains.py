@@ -38,7 +38,7 @@ def planar_chain_urdf(n_links: int, length: float = 0.5, mass: float = 2.0, cont
     The camera's task axes are [vx, vy, wz]; r = n_links - 3.
     """
     kind = "continuous" if continuous else "revolute"
-    parts = ['<?xml version="1.0"?>\n<robot name="planar%d">\n' % n_links, _link("base", 0.1, 1.0)]
+    parts = [f'<?xml version="1.0"?>\n<robot name="planar{n_links}">\n', _link("base", 0.1, 1.0)]
     parent, offset = "base", "0 0 0"
     for i in range(1, n_links + 1):
         parts.append(_joint(f"joint{i}", parent, f"link{i}", offset, "0 0 1", kind))
@@ -60,7 +60,7 @@ def spatial_chain_urdf(n_joints: int, length: float = 0.25, mass: float = 1.5) -
     Use all six task axes; r = n_joints - 6.
     """
     axes = ["0 0 1", "0 1 0", "1 0 0"]
-    parts = ['<?xml version="1.0"?>\n<robot name="chain%d">\n' % n_joints, _link("base", 0.1, 1.0, "z")]
+    parts = [f'<?xml version="1.0"?>\n<robot name="chain{n_joints}">\n', _link("base", 0.1, 1.0, "z")]
     parent, offset = "base", "0 0 0"
     masses = np.linspace(mass, 0.3 * mass, n_joints)
     for i in range(1, n_joints + 1):

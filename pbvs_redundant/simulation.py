@@ -142,8 +142,14 @@ class Simulation:
         self.energy_factor = float(energy_factor)
         self.condition_warning = float(condition_warning)
         self._setup_mode(
-            mode, control_period, camera_rate, camera_latency, pixel_noise, seed,
-            feature_loss_timeout, latency_compensation,
+            mode,
+            control_period,
+            camera_rate,
+            camera_latency,
+            pixel_noise,
+            seed,
+            feature_loss_timeout,
+            latency_compensation,
         )
         camera.check_view(self.object_pose, self.points, "target at t = 0")
         camera.check_view(self.estimate_pose, self.points, "initial estimate")
@@ -169,9 +175,7 @@ class Simulation:
         period = self.dt if period is None else float(period)
         substeps = int(round(period / self.dt))
         if substeps < 1 or abs(substeps * self.dt - period) > 1e-9 * period:
-            raise StateError(
-                f"control_period = {period:g} s must be a whole multiple of dt = {self.dt:g} s"
-            )
+            raise StateError(f"control_period = {period:g} s must be a whole multiple of dt = {self.dt:g} s")
         if period > self.duration:
             raise StateError(f"control_period = {period} s is longer than the duration")
         for name, value in (("camera_latency", latency), ("pixel_noise", noise)):
@@ -294,13 +298,21 @@ class Simulation:
                 E2 = pin.exp6(0.5 * h * K1)
                 dq2 = dq + 0.5 * h * a1
                 a2, o2, _, s2, *_ = self._evaluate(
-                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq), dq2, g * E2, commit=False,
+                    t + 0.5 * h,
+                    pin.integrate(model, q, 0.5 * h * dq),
+                    dq2,
+                    g * E2,
+                    commit=False,
                 )
                 K2 = pin.Jlog6(E2) @ o2.estimate_velocity
                 E3 = pin.exp6(0.5 * h * K2)
                 dq3 = dq + 0.5 * h * a2
                 a3, o3, _, s3, *_ = self._evaluate(
-                    t + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq2), dq3, g * E3, commit=False,
+                    t + 0.5 * h,
+                    pin.integrate(model, q, 0.5 * h * dq2),
+                    dq3,
+                    g * E3,
+                    commit=False,
                 )
                 K3 = pin.Jlog6(E3) @ o3.estimate_velocity
                 E4 = pin.exp6(h * K3)
@@ -308,13 +320,19 @@ class Simulation:
                 a4, o4, _, s4, *_ = self._evaluate(
                     # (step + 1) h, not t + h: the next step's first evaluation has the same
                     # time bit for bit, so the memoized target pose is reused.
-                    (step + 1) * h, pin.integrate(model, q, h * dq3), dq4, g * E4, commit=False,
+                    (step + 1) * h,
+                    pin.integrate(model, q, h * dq3),
+                    dq4,
+                    g * E4,
+                    commit=False,
                 )
                 K4 = pin.Jlog6(E4) @ o4.estimate_velocity
                 q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
                 dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
                 g = g * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
-                dissipated += (h / 6.0) * (o1.dissipation + 2.0 * o2.dissipation + 2.0 * o3.dissipation + o4.dissipation)
+                dissipated += (h / 6.0) * (
+                    o1.dissipation + 2.0 * o2.dissipation + 2.0 * o3.dissipation + o4.dissipation
+                )
                 supplied += (h / 6.0) * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
                 supplied_abs += (h / 6.0) * (abs(s1) + 2.0 * abs(s2) + 2.0 * abs(s3) + abs(s4))
                 # A sum is finite exactly when every entry is (short of overflow near 1e308).
@@ -358,9 +376,7 @@ class Simulation:
             )
         bound = self.energy_factor * (V0 + supplied_abs) + 1e-9
         if self._check_energy and V > bound:
-            raise DivergenceError(
-                self._divergence_message(t, f"the storage V = {V:.3g} ran away from V(0) = {V0:.3g}")
-            )
+            raise DivergenceError(self._divergence_message(t, f"the storage V = {V:.3g} ran away from V(0) = {V0:.3g}"))
 
     def _divergence_message(self, t: float, what: str) -> str:
         return (
@@ -379,9 +395,11 @@ def _has_limits(robot: Robot) -> bool:
 
 def _progress_bar(progress, steps):
     if callable(progress):
+
         def report(i):
             if i is not None:
                 progress(i, steps)
+
         return report
     if not progress:
         return None
@@ -412,14 +430,28 @@ class _Recorder:
         self.i = 0
         z = np.zeros
         self.a = {
-            "t": z(capacity), "q": z((capacity, r.nq)), "dq": z((capacity, r.nv)), "tau": z((capacity, r.nv)),
-            "e_c": z((capacity, 6)), "e_e": z((capacity, 6)), "e_e_true": z((capacity, 6)),
-            "xi_e": z((capacity, r.nv)), "xnd_dot": z((capacity, r.r)), "xi_n": z((capacity, r.r)),
-            "V": z(capacity), "dissipation": z(capacity), "dissipated": z(capacity),
-            "supply": z(capacity), "supplied": z(capacity), "manipulability": z(capacity),
-            "condition_number": z(capacity), "objective": z(capacity),
-            "g_co": z((capacity, 4, 4)), "g_co_est": z((capacity, 4, 4)),
-            "features": z((capacity, k, 2)), "features_est": z((capacity, k, 2)),
+            "t": z(capacity),
+            "q": z((capacity, r.nq)),
+            "dq": z((capacity, r.nv)),
+            "tau": z((capacity, r.nv)),
+            "e_c": z((capacity, 6)),
+            "e_e": z((capacity, 6)),
+            "e_e_true": z((capacity, 6)),
+            "xi_e": z((capacity, r.nv)),
+            "xnd_dot": z((capacity, r.r)),
+            "xi_n": z((capacity, r.r)),
+            "V": z(capacity),
+            "dissipation": z(capacity),
+            "dissipated": z(capacity),
+            "supply": z(capacity),
+            "supplied": z(capacity),
+            "manipulability": z(capacity),
+            "condition_number": z(capacity),
+            "objective": z(capacity),
+            "g_co": z((capacity, 4, 4)),
+            "g_co_est": z((capacity, 4, 4)),
+            "features": z((capacity, k, 2)),
+            "features_est": z((capacity, k, 2)),
             "camera_position": z((capacity, 3)),
         }
         if sim.obstacles:
@@ -478,8 +510,9 @@ class _Recorder:
             # g_d, for the true tracking error g_d^-1 g_co of Result.metrics.
             "reference_pose": sim.controller.reference_pose.homogeneous.tolist(),
             "mode": sim.mode,
-            "obstacles": [{"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name,
-                           "size": list(w.size)} for w in sim.obstacles],
+            "obstacles": [
+                {"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name, "size": list(w.size)}
+                for w in sim.obstacles
+            ],
         }
         return Result(arrays, meta, status, message)
-

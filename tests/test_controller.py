@@ -31,7 +31,9 @@ def _objectives(robot):
 @pytest.mark.parametrize("null_space", ["dynamic", "svd"])
 @pytest.mark.parametrize("objective", ["posture", "manipulability", "joint_limits"])
 @pytest.mark.parametrize("robot_name", ["planar", "panda", "chain9"])
-def test_desired_acceleration_matches_finite_difference(robot_name, objective, null_space, estimator, direction, request):
+def test_desired_acceleration_matches_finite_difference(
+    robot_name, objective, null_space, estimator, direction, request
+):
     """x_ed_ddot is the exact time derivative of x_ed_dot along the closed loop."""
     robot = request.getfixturevalue(robot_name)
     optical = "-z" if robot.m == 3 else "+z"

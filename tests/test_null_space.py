@@ -68,7 +68,11 @@ def test_dynamic_null_space_jacobian_rate(robot_name, request):
     q, dq = random_state(robot, 7)
     ext = extended_task_space(robot.update(q, dq), robot.axes, "dynamic")
     eps = 1e-6
-    ep = extended_task_space(robot.update(pin.integrate(robot.model, q, eps * dq), dq), robot.axes, "dynamic", ext.basis)
-    em = extended_task_space(robot.update(pin.integrate(robot.model, q, -eps * dq), dq), robot.axes, "dynamic", ext.basis)
+    ep = extended_task_space(
+        robot.update(pin.integrate(robot.model, q, eps * dq), dq), robot.axes, "dynamic", ext.basis
+    )
+    em = extended_task_space(
+        robot.update(pin.integrate(robot.model, q, -eps * dq), dq), robot.axes, "dynamic", ext.basis
+    )
     fd = (ep.null_space_jacobian - em.null_space_jacobian) / (2 * eps)
     assert np.allclose(fd, ext.null_space_jacobian_rate, atol=1e-6 * max(1.0, np.abs(fd).max()))

@@ -26,8 +26,14 @@ def _check(res, tol_identity=1e-6, shrink=1e-2):
 def test_ur5_without_redundancy():
     robot = pb.Robot.from_example_robot_data("ur5", "tool0")
     assert robot.r == 0
-    sim = build_run(robot, [0.3, -1.2, 1.4, -1.5, -1.4, 0.2], gains=pb.Gains.create(6, **SPATIAL_GAINS),
-                    duration=1.2, dt=5e-4, record_every=10)
+    sim = build_run(
+        robot,
+        [0.3, -1.2, 1.4, -1.5, -1.4, 0.2],
+        gains=pb.Gains.create(6, **SPATIAL_GAINS),
+        duration=1.2,
+        dt=5e-4,
+        record_every=10,
+    )
     res = sim.run()
     _check(res)
     assert res.xnd_dot.shape == (len(res.t), 0)
@@ -36,11 +42,20 @@ def test_ur5_without_redundancy():
 @pytest.mark.parametrize("null_space", ["dynamic", "svd"])
 def test_planar_six_links_r3(planar6, null_space):
     assert planar6.r == 3
-    sim = build_run(planar6, [0.3, 0.4, 0.3, 0.4, 0.3, 0.2], optical_axis="-z", null_space=null_space,
-                    gains=pb.Gains.create(6, K_xi=20.0, K_c=[200, 200, 100, 100, 100, 200], K_e=50.0,
-                                          W_c=0.1, W_e=1.0, inertia_shaped=True),
-                    objective=pb.PostureObjective(planar6, [0.6, 0.1, 0.6, 0.1, 0.6, 0.0]), secondary_gain=1.0,
-                    duration=2.0, dt=1e-3, record_every=10)
+    sim = build_run(
+        planar6,
+        [0.3, 0.4, 0.3, 0.4, 0.3, 0.2],
+        optical_axis="-z",
+        null_space=null_space,
+        gains=pb.Gains.create(
+            6, K_xi=20.0, K_c=[200, 200, 100, 100, 100, 200], K_e=50.0, W_c=0.1, W_e=1.0, inertia_shaped=True
+        ),
+        objective=pb.PostureObjective(planar6, [0.6, 0.1, 0.6, 0.1, 0.6, 0.0]),
+        secondary_gain=1.0,
+        duration=2.0,
+        dt=1e-3,
+        record_every=10,
+    )
     res = sim.run()
     _check(res, shrink=2e-2)
     # The null-space motion acts and settles: the posture objective improves.
@@ -50,10 +65,16 @@ def test_planar_six_links_r3(planar6, null_space):
 
 def test_spatial_chain_nine_joints_r3(chain9):
     assert chain9.r == 3
-    sim = build_run(chain9, [0.2, 0.3, -0.2, 0.4, 0.3, -0.3, 0.5, 0.2, 0.1],
-                    gains=pb.Gains.create(9, **SPATIAL_GAINS),
-                    objective=pb.PostureObjective(chain9, [0.4, 0.1, 0.0, 0.6, 0.1, -0.5, 0.3, 0.4, 0.0]), secondary_gain=1.0,
-                    duration=1.2, dt=5e-4, record_every=10)
+    sim = build_run(
+        chain9,
+        [0.2, 0.3, -0.2, 0.4, 0.3, -0.3, 0.5, 0.2, 0.1],
+        gains=pb.Gains.create(9, **SPATIAL_GAINS),
+        objective=pb.PostureObjective(chain9, [0.4, 0.1, 0.0, 0.6, 0.1, -0.5, 0.3, 0.4, 0.0]),
+        secondary_gain=1.0,
+        duration=1.2,
+        dt=5e-4,
+        record_every=10,
+    )
     res = sim.run()
     _check(res)
     assert res.objective[-1] > res.objective[0]

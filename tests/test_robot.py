@@ -2,11 +2,10 @@ import example_robot_data
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf
-
-from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, random_state
 
 
 def test_planar_arm_dimensions(planar):

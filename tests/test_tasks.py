@@ -46,7 +46,10 @@ def test_gradient_rates_match_finite_difference(robot_name, request):
         s = robot.update(q, dq)
         rate = obj.gradient_rate(s, obj.gradient(s))
         eps = 1e-6
-        fd = (obj.gradient_at(pin.integrate(robot.model, q, eps * dq)) - obj.gradient_at(pin.integrate(robot.model, q, -eps * dq))) / (2 * eps)
+        fd = (
+            obj.gradient_at(pin.integrate(robot.model, q, eps * dq))
+            - obj.gradient_at(pin.integrate(robot.model, q, -eps * dq))
+        ) / (2 * eps)
         assert np.allclose(rate, fd, atol=1e-6 * max(1.0, np.abs(fd).max())), obj.name
 
 
