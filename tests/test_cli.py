@@ -300,7 +300,10 @@ def test_signal_keeps_the_prefix_marked_interrupted(tmp_path, signum):
          "--no-figures", "--set", "simulation.duration=60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    time.sleep(6.0)  # imports, model loading, then some simulated time
+    deadline = time.monotonic() + 120.0
+    while not os.listdir(tmp_path) and time.monotonic() < deadline:  # the staging folder: running
+        time.sleep(0.1)
+    time.sleep(2.0)  # some simulated time
     proc.send_signal(getattr(signal, signum))
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
