@@ -75,7 +75,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ExperimentConfig, read_yaml, validate_config
+from .config import ExperimentConfig, read_yaml, set_key_path, validate_config
 from .exceptions import ConfigError, PbvsError, SimulationError
 from .output import atomic_directory, check_output, write_run
 
@@ -195,25 +195,10 @@ def _split_key(key, path: str) -> list[str | int]:
 def _set_path(node: dict, key: str, value, where: str) -> None:
     """``node[key.path] = value`` on a raw config, creating missing mappings (as ``--set``)."""
     parts = _split_key(key, where)
-    for depth, part in enumerate(parts[:-1]):
-        here = ".".join(str(p) for p in parts[: depth + 1])
-        if isinstance(part, int):
-            if not isinstance(node, list) or not -len(node) <= part < len(node):
-                raise _fail(where, f"{here} is not an existing list index of the base config")
-            node = node[part]
-            continue
-        if not isinstance(node, dict):
-            raise _fail(where, f"{here} is not inside a mapping of the base config")
-        if not isinstance(node.get(part), (dict, list)):
-            node[part] = {}
-        node = node[part]
-    last = parts[-1]
-    if isinstance(last, int):
-        if not isinstance(node, list) or not -len(node) <= last < len(node):
-            raise _fail(where, f"{key} is not an existing list index of the base config")
-    elif not isinstance(node, dict):
-        raise _fail(where, f"{key} is not inside a mapping of the base config")
-    node[last] = value
+    try:
+        set_key_path(node, parts, value)
+    except ConfigError as exc:
+        raise _fail(where, f"{exc} of the base config") from None
 
 
 def _get_path(node, key: str, where: str):

@@ -760,33 +760,38 @@ def parse_override(text: str) -> tuple[list[str | int], Any]:
     return parts, parsed
 
 
+def set_key_path(node, parts: Sequence[str | int], value) -> None:
+    """``node[parts] = value`` on a raw config, creating missing mappings on the way.
+
+    Raises ConfigError naming the dotted path where the walk cannot go on (a list index
+    that does not exist, or a step into something that is not a mapping); callers prefix it.
+    """
+    for depth, part in enumerate(parts):
+        where = ".".join(str(p) for p in parts[: depth + 1])
+        if isinstance(part, int):
+            if not isinstance(node, list) or not -len(node) <= part < len(node):
+                raise ConfigError(f"{where} is not an existing list index")
+        elif not isinstance(node, dict):
+            raise ConfigError(f"{where} is not inside a mapping")
+        if depth == len(parts) - 1:
+            node[part] = value
+        elif isinstance(part, int):
+            node = node[part]
+        else:
+            if not isinstance(node.get(part), (dict, list)):
+                node[part] = {}
+            node = node[part]
+
+
 def apply_overrides(raw: dict, overrides: Iterable[str] | None) -> dict:
     """A copy of ``raw`` with each ``key.path=value`` set (intermediate mappings created)."""
     out = copy.deepcopy(raw)
     for text in overrides or ():
         parts, value = parse_override(text)
-        node: Any = out
-        for depth, part in enumerate(parts[:-1]):
-            where = ".".join(str(p) for p in parts[: depth + 1])
-            if isinstance(part, int):
-                if not isinstance(node, list) or not -len(node) <= part < len(node):
-                    raise ConfigError(f"--set {text}: {where} is not an existing list index")
-                node = node[part]
-                continue
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {text}: {where} is not inside a mapping")
-            if not isinstance(node.get(part), (dict, list)):
-                node[part] = {}
-            node = node[part]
-        last = parts[-1]
-        if isinstance(last, int):
-            if not isinstance(node, list) or not -len(node) <= last < len(node):
-                raise ConfigError(f"--set {text}: {parts} is not an existing list index")
-        elif not isinstance(node, dict):
-            raise ConfigError(
-                f"--set {text}: {'.'.join(str(p) for p in parts[:-1])} is not a mapping"
-            )
-        node[last] = value
+        try:
+            set_key_path(out, parts, value)
+        except ConfigError as exc:
+            raise ConfigError(f"--set {text}: {exc}") from None
     return out
 
 
