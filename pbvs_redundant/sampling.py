@@ -248,8 +248,9 @@ def run_sampled(sim, progress=False):
     exact for the V_bar held over the period. The storage and the balance terms are
     recorded at the control instants (the balance is no identity here).
     """
-    from .exceptions import DivergenceError, FeatureLossError, SingularityError
+    from .exceptions import DivergenceError, FeatureLossError
     from .simulation import _progress_bar, _Recorder
+    from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
     robot, plant, controller = sim.robot, sim.plant, sim.controller
     cam: SampledCamera = sim.sampled_camera
@@ -280,8 +281,10 @@ def run_sampled(sim, progress=False):
         tau_d = zero if disturbance is None else np.asarray(disturbance(t), float)
         return plant.forward_dynamics(q_, dq_, tau + tau_d)
 
+    interrupts = deferred_interrupts().start()
     try:
         for k in range(steps + 1):
+            interrupts.check()
             t = k * T
             state = robot.update(q, dq)
             sim._last_state = state
@@ -349,19 +352,10 @@ def run_sampled(sim, progress=False):
             supplied_abs += T * abs(supply)
             if bar is not None:
                 bar(k + 1)
-    except FeatureLossError as exc:
-        status, message, error = "target_lost", str(exc), exc
-    except SingularityError as exc:
-        status, message, error = "singular", f"t = {k * T:.4f} s: {exc}", exc
-    except DivergenceError as exc:
-        status, message, error = "diverged", str(exc), exc
-    except (np.linalg.LinAlgError, FloatingPointError) as exc:
-        status = "diverged"
-        message = sim._divergence_message(k * T, f"linear algebra failed ({exc})")
-        error = DivergenceError(message)
-    except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {k * T:.4f} s"
+    except STOPPING as exc:
+        status, message, error = stop_status(exc, k * T, sim._divergence_message)
     finally:
+        interrupts.stop()
         if bar is not None:
             bar(None)
     n = rec.i
@@ -380,11 +374,4 @@ def run_sampled(sim, progress=False):
         unusable_images=cam.unusable,
         events=list(cam.events),
     )
-    if status == "complete":
-        return result
-    if status == "interrupted":
-        raise KeyboardInterrupt(message) from None
-    cls = {"target_lost": FeatureLossError, "singular": SingularityError}.get(
-        status, DivergenceError
-    )
-    raise cls(message, result=result) from error
+    return finish(result, status, message, error)

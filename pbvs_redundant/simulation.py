@@ -21,7 +21,6 @@ from .estimator import ExactEstimator
 from .exceptions import (
     DivergenceError,
     ModelError,
-    SingularityError,
     SingularityWarning,
     StateError,
 )
@@ -30,6 +29,7 @@ from .result import Result
 from .robot import Robot
 from .sampling import SampledCamera, run_sampled
 from .se3 import error_vector
+from .stops import STOPPING, deferred_interrupts, finish, stop_status
 from .target import Motion, StaticMotion, check_feature_points
 from .tasks import JointLimitObjective
 
@@ -272,10 +272,12 @@ class Simulation:
         bar = _progress_bar(progress, self.steps)
         start = time.perf_counter()
         V0 = None
-        status, message = "complete", ""
+        status, message, error = "complete", "", None
         step = 0
+        interrupts = deferred_interrupts().start()
         try:
             for step in range(self.steps + 1):
+                interrupts.check()
                 t = step * h
                 a1, o1, V, s1, g_co, g_ee, tau_d = self._evaluate(t, q, dq, g, commit=True)
                 if V0 is None:
@@ -340,31 +342,15 @@ class Simulation:
                     raise DivergenceError(self._divergence_message(t + h, "the state became non-finite"))
                 if bar is not None:
                     bar(step + 1)
-        except SingularityError as exc:
-            status, message, error = "singular", f"t = {step * h:.4f} s: {exc}", exc
-        except DivergenceError as exc:
-            status, message, error = "diverged", str(exc), exc
-        except (np.linalg.LinAlgError, FloatingPointError) as exc:
-            status = "diverged"
-            message = self._divergence_message(step * h, f"linear algebra failed ({exc})")
-            error = DivergenceError(message)
-        except KeyboardInterrupt:
-            status, message, error = "interrupted", f"interrupted at t = {step * h:.4f} s", None
+        except STOPPING as exc:
+            status, message, error = stop_status(exc, step * h, self._divergence_message)
         finally:
+            interrupts.stop()
             if bar is not None:
                 bar(None)
         wall = time.perf_counter() - start
         result = rec.result(status, message, wall)
-        if status == "complete":
-            return result
-        if status == "interrupted":
-            # KeyboardInterrupt stays what it is (callers and pools rely on it); the recorded
-            # prefix rides along so a caller can keep it, marked "interrupted".
-            interrupt = KeyboardInterrupt(message)
-            interrupt.result = result
-            raise interrupt from None
-        cls = SingularityError if status == "singular" else DivergenceError
-        raise cls(message, result=result) from error
+        return finish(result, status, message, error)
 
     def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
         if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):

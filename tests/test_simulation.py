@@ -97,3 +97,19 @@ def test_near_singularity_warns_once_then_stops_past_the_limit(planar):
     with pytest.raises(pb.SingularityError, match="exceeds the limit") as info, pytest.warns(pb.SingularityWarning):
         sim.run()
     assert info.value.result.status == "singular"
+
+
+@pytest.mark.parametrize("mode", ["continuous", "sampled"])
+def test_interrupt_keeps_the_recorded_prefix_in_both_modes(planar, mode):
+    def disturbance(t):
+        if t > 0.02:
+            raise KeyboardInterrupt
+        return np.zeros(4)
+
+    extra = dict(mode="sampled", control_period=2e-3, camera_rate=500.0) if mode == "sampled" else {}
+    sim = build_run(planar, [0.35, 0.52, 0.35, 0.0], optical_axis="-z", depth=0.81, estimator="image",
+                    duration=0.1, disturbance=disturbance, **extra)
+    with pytest.raises(KeyboardInterrupt) as info:
+        sim.run()
+    partial = info.value.result
+    assert partial.status == "interrupted" and 0 < partial.t[-1] <= 0.03
