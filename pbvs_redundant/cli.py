@@ -41,6 +41,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def _add_overrides(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        metavar="KEY.PATH=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a config value (YAML syntax), e.g. --set simulation.duration=0.5; repeatable",
+    )
+
+
 def _add_common(parser: argparse.ArgumentParser) -> None:
     # SUPPRESS keeps a --debug given before the subcommand from being reset after it.
     parser.add_argument(
@@ -66,15 +77,7 @@ def _add_run(sub) -> None:
         default="results",
         help="parent folder of the result (default: results)",
     )
-    p.add_argument(
-        "--set",
-        metavar="KEY.PATH=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override a config value (YAML syntax), e.g. --set simulation.duration=0.5; "
-        "repeatable",
-    )
+    _add_overrides(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
     p.add_argument("--force", action="store_true", help="replace an existing result folder")
     p.add_argument("--no-figures", action="store_true", help="skip figures/*.png")
@@ -175,14 +178,7 @@ def _add_validate(sub) -> None:
         description="Validate CONFIG and build every object of the run, without running it.",
     )
     p.add_argument("config", metavar="CONFIG", help="experiment YAML file")
-    p.add_argument(
-        "--set",
-        metavar="KEY.PATH=VALUE",
-        action="append",
-        default=[],
-        dest="overrides",
-        help="override a config value (YAML syntax); repeatable",
-    )
+    _add_overrides(p)
     _add_common(p)
     p.set_defaults(handler=_cmd_validate)
 
