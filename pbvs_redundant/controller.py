@@ -14,7 +14,7 @@ from .extended_space import ExtendedTaskSpace, extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
 from .robot import Robot, RobotState
-from .se3 import error_vector, error_vector_of_matrix, rotation_potential
+from .se3 import error_vector_of_matrix, rotation_potential
 from .tasks import SecondaryObjective
 
 __all__ = ["ControlOutput", "PassivityController"]
@@ -99,6 +99,44 @@ def _compiled_step():
     return _COMPILED[0]
 
 
+class VisualFeedback(NamedTuple):
+    """The visual feedback system at one instant, shared by every controller of the package.
+
+    Attributes:
+        H_ec: g_ec = g_d^-1 g_bar_co of (8) as a 4x4 matrix.
+        e_c: Control error (6,).
+        e_e: Estimation error (6,) from the estimator's measurement.
+        We_c: W_c e_c (6,).
+        nu_e: Ad(e^-xi theta_ec) W_c e_c - W_e e_e (6,), the last output of (26).
+        u_e: Estimator input -K_e nu_e of (31) (6,).
+        V_bar: Body velocity of g_bar_co by (5) (6,).
+    """
+
+    H_ec: np.ndarray
+    e_c: np.ndarray
+    e_e: np.ndarray
+    We_c: np.ndarray
+    nu_e: np.ndarray
+    u_e: np.ndarray
+    V_bar: np.ndarray
+
+
+def visual_feedback(H_d_inv, W_c, W_e, minus_K_e, estimator, measurement, g_bar: pin.SE3, J6, dq) -> VisualFeedback:
+    """e_c, e_e, u_e and the estimator velocity of (5)-(9), (26), (31) on 4x4 matrices.
+
+    ``H_d_inv`` is g_d^-1 (4, 4); ``W_c``, ``W_e`` the weight diagonals (6,); ``minus_K_e`` is -K_e (6,).
+    """
+    H_ec = H_d_inv @ g_bar.homogeneous
+    e_c = error_vector_of_matrix(H_ec)
+    e_e = estimator.estimation_error(measurement, g_bar)
+    We_c = W_c * e_c
+    nu_e = (We_c.reshape(2, 3) @ H_ec[:3, :3]).reshape(6)  # [R_ec^T We_p; R_ec^T We_R]
+    nu_e -= W_e * e_e
+    u_e = minus_K_e * nu_e
+    V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
+    return VisualFeedback(H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar)
+
+
 class PassivityController:
     """u = -K N chi of (31) with the torque of (23), for any arm the ``Robot`` describes.
 
@@ -172,7 +210,6 @@ class PassivityController:
         # u_d = -K_c nu_c restricted to the task axes, as one map of e_c: G e_c.
         self._G = (gains.control[:, None] * Ad_T * self._W_c[None, :])[axes]
         self._all_axes = len(axes) == 6
-        self._error_of = getattr(self.estimator, "estimation_error", None)
         self._prepared_for = (gains, self.reference_pose, self.estimator)
         # Arguments of the compiled step (see kernel.py) that do not change between steps.
         est = self.estimator
@@ -235,23 +272,15 @@ class PassivityController:
         M, dq = state.M, state.dq
         J6 = state.body_jacobian_6d
 
-        # Visual feedback system, (5)-(9) and the outputs nu of (26), on 4x4 matrices.
+        # Visual feedback system (5)-(9) and the outputs nu of (26).
         g_bar = object_pose_estimate
-        H_ec = self._H_d_inv @ g_bar.homogeneous  # g_ec = g_d^-1 g_bar
+        H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar = visual_feedback(
+            self._H_d_inv, self._W_c, self._W_e, self._minus_K_e, self.estimator, measurement, g_bar, J6, dq
+        )
         R_ec = H_ec[:3, :3]
-        e_c = error_vector_of_matrix(H_ec)
-        if self._error_of is not None:
-            e_e = self._error_of(measurement, g_bar)
-        else:
-            e_e = error_vector(self.estimator.error_pose(measurement, g_bar))
-        We_c = self._W_c * e_c
         nu_c = self._minus_Ad_d_inv_T @ We_c
-        nu_e = (We_c.reshape(2, 3) @ R_ec).reshape(6)  # [R_ec^T We_p; R_ec^T We_R]
-        nu_e -= self._W_e * e_e
-        u_e = self._minus_K_e * nu_e
 
-        # Estimator dynamics (5) and the exact rate of u_d: e_c_dot = [R v; (tr R I - R^T) w / 2].
-        V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
+        # The exact rate of u_d: e_c_dot = [R v; (tr R I - R^T) w / 2].
         trace = float(H_ec[0, 0] + H_ec[1, 1] + H_ec[2, 2])
         w = V_bar[3:]
         e_c_dot = np.empty(6)
@@ -351,10 +380,7 @@ class PassivityController:
             features, e_e_given = np.asarray(measurement, dtype=float).reshape(-1), self._zeros_6
         else:
             features = self._zeros_6
-            if self._error_of is not None:
-                e_e_given = self._error_of(measurement, g_bar)
-            else:
-                e_e_given = error_vector(self.estimator.error_pose(measurement, g_bar))
+            e_e_given = self.estimator.estimation_error(measurement, g_bar)
         objective = self.objective
         active = objective is not None and self.secondary_gain != 0.0 and robot.r > 0
         if active:

@@ -32,14 +32,14 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .controller import ControlOutput
+from .controller import ControlOutput, visual_feedback
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
 from .extended_space import ExtendedTaskSpace
 from .gains import Gains
 from .null_space import decompose
 from .robot import Robot, RobotState
-from .se3 import error_vector, error_vector_of_matrix, rotation_potential
+from .se3 import error_vector, rotation_potential
 from .tasks import SecondaryObjective
 
 __all__ = ["KinematicController"]
@@ -105,6 +105,7 @@ class KinematicController:
         self._previous_basis: np.ndarray | None = None
         d_inv = self.reference_pose.inverse()
         self._H_d_inv = d_inv.homogeneous
+        self._W_c, self._W_e, self._minus_K_e = gains.W_c, gains.W_e, -gains.estimation
         axes = robot.axes
         # u_d = -K_c nu_c on the task axes, as one map of e_c: G e_c.
         self._G = (gains.control[:, None] * d_inv.action.T * gains.W_c[None, :])[axes]
@@ -129,15 +130,10 @@ class KinematicController:
         dq, J6 = state.dq, state.body_jacobian_6d
 
         # The visual feedback system, exactly as in the passivity-based law.
-        g_bar = object_pose_estimate
-        H_ec = self._H_d_inv @ g_bar.homogeneous
-        R_ec = H_ec[:3, :3]
-        e_c = error_vector_of_matrix(H_ec)
-        e_e = self.estimator.estimation_error(measurement, g_bar)
-        We_c = gains.W_c * e_c
-        nu_e = (We_c.reshape(2, 3) @ R_ec).reshape(6) - gains.W_e * e_e
-        u_e = -gains.estimation * nu_e
-        V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
+        H_ec, e_c, e_e, _, _, u_e, V_bar = visual_feedback(
+            self._H_d_inv, self._W_c, self._W_e, self._minus_K_e, self.estimator, measurement,
+            object_pose_estimate, J6, dq,
+        )
         u_d = self._G @ e_c
 
         # Resolved rate: q_dot_d = J^+ u_d + Z^T (K_2nd Z h), with Z^T Z = I - J^+ J.
