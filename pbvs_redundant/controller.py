@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
-from .extended_space import ExtendedTaskSpace, extended_task_space
+from .extended_space import extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
+from .control_output import ControlOutput
 from .robot import Robot, RobotState
 from .se3 import error_vector_of_matrix, rotation_potential
 from .tasks import SecondaryObjective
@@ -26,55 +27,6 @@ SECONDARY_DIRECTIONS = ("projected", "paper")
 DEFAULT_CONDITION_LIMIT = 1e6
 
 
-class ControlOutput(NamedTuple):
-    """One evaluation of the control law.
-
-    Attributes:
-        torque: tau = J_e^T F_e of (20), (23) (n,) [N m].
-        estimator_input: u_e of (31) (6,).
-        estimate_velocity: Body velocity of g_bar_co from (5) (6,).
-        control_error: e_c of (8) (6,).
-        estimation_error: e_e of (6) as the controller sees it (6,).
-        velocity_error: xi_e = x_e_dot - x_ed_dot (n,).
-        desired_velocity: x_ed_dot = [u_d; xnd_dot] of (17) (n,).
-        desired_acceleration: x_ed_ddot, its exact time derivative (n,).
-        desired_joint_velocity: q_d_dot = J_e^-1 x_ed_dot (n,).
-        joint_velocity_error: J_e^-1 xi_e = dq - q_d_dot (n,).
-        null_space_velocity: xnd_dot of (18) (r,).
-        null_space_velocity_error: xi_n = x_n_dot - xnd_dot (r,).
-        dissipation: nu^T K nu of (32), counting only the applied task axes of u_d.
-        kinetic_storage: 1/2 xi_e^T M_e xi_e, the first term of (27).
-        control_storage: 1/2 w_pc |p_ec|^2 + w_rc phi(R_ec) of (27).
-        objective_value: H(q) of the secondary objective (NaN without one).
-        manipulability: sqrt(det(J_b J_b^T)).
-        condition_number: cond(J_b), which bounds how close J_e is to singular.
-        extended: The extended task space of this step.
-    """
-
-    torque: np.ndarray
-    estimator_input: np.ndarray
-    estimate_velocity: np.ndarray
-    control_error: np.ndarray
-    estimation_error: np.ndarray
-    velocity_error: np.ndarray
-    desired_velocity: np.ndarray
-    desired_acceleration: np.ndarray
-    desired_joint_velocity: np.ndarray
-    joint_velocity_error: np.ndarray
-    null_space_velocity: np.ndarray
-    null_space_velocity_error: np.ndarray
-    dissipation: float
-    kinetic_storage: float
-    control_storage: float
-    objective_value: float
-    manipulability: float
-    condition_number: float
-    extended: ExtendedTaskSpace
-
-
-_COMPILED = []
-
-
 def _kernel_wanted() -> bool:
     import importlib.util
     import os
@@ -84,19 +36,30 @@ def _kernel_wanted() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
-def _packed_layout(n: int, m: int):
-    from .kernel import packed_layout
-
-    return packed_layout(n, m)
+_COMPILED: list = []
 
 
-def _compiled_step():
-    """The compiled step, imported on first use (numba's import costs ~0.3 s), or None."""
+def _kernel():
+    """The kernel module when numba compiled it, imported on first use (~0.3 s), or None."""
     if not _COMPILED:
         from . import kernel
 
-        _COMPILED.append(kernel.controller_step if kernel.AVAILABLE else None)
+        _COMPILED.append(kernel if kernel.AVAILABLE else None)
     return _COMPILED[0]
+
+
+class _Setting:
+    """A controller attribute that the compiled constants depend on: setting it re-prepares them."""
+
+    def __set_name__(self, owner, name):
+        self.slot = "_" + name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else obj.__dict__[self.slot]
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.slot] = value
+        obj._plan = None
 
 
 class VisualFeedback(NamedTuple):
@@ -157,6 +120,15 @@ class PassivityController:
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
     """
 
+    gains = _Setting()
+    reference_pose = _Setting()
+    estimator = _Setting()
+    objective = _Setting()
+    null_space = _Setting()
+    secondary_gain = _Setting()
+    secondary_direction = _Setting()
+    condition_limit = _Setting()
+
     def __init__(
         self,
         robot: Robot,
@@ -177,11 +149,11 @@ class PassivityController:
             raise ModelError(
                 f"secondary_direction {secondary_direction!r} is not one of {list(SECONDARY_DIRECTIONS)}"
             )
-        self.secondary_direction = secondary_direction
         secondary_gain = float(secondary_gain)
         if not np.isfinite(secondary_gain) or secondary_gain < 0:
             raise ModelError(f"secondary gain K_2nd must be a finite number >= 0, got {secondary_gain}")
         self.robot = robot
+        self.secondary_direction = secondary_direction
         self.gains = gains
         self.reference_pose = pin.SE3(reference_pose)
         self.estimator = estimator
@@ -190,17 +162,17 @@ class PassivityController:
         self.secondary_gain = secondary_gain
         self.condition_limit = float(condition_limit)
         self._previous_basis: np.ndarray | None = None
+        self._svd_start = np.eye(robot.m)
         #: Use the compiled step (kernel.py) when numba is there; False forces the numpy code.
         self.use_kernel = _kernel_wanted()
-        self._step_fn = None
         self._prepare()
 
     def _prepare(self) -> None:
-        """Constants of the law for the current gains and g_d (redone if either is replaced)."""
-        gains, axes = self.gains, self.robot.axes
+        """Constants of the law for the current settings (redone after any of them is set)."""
+        gains, robot = self.gains, self.robot
+        axes = robot.axes
         d_inv = self.reference_pose.inverse()
         Ad_T = d_inv.action.T
-        self._Ad_d_inv_T = Ad_T
         self._minus_Ad_d_inv_T = -Ad_T
         self._H_d_inv = d_inv.homogeneous
         self._W_c = gains.W_c
@@ -210,35 +182,85 @@ class PassivityController:
         # u_d = -K_c nu_c restricted to the task axes, as one map of e_c: G e_c.
         self._G = (gains.control[:, None] * Ad_T * self._W_c[None, :])[axes]
         self._all_axes = len(axes) == 6
-        self._prepared_for = (gains, self.reference_pose, self.estimator)
-        # Arguments of the compiled step (see kernel.py) that do not change between steps.
+        objective = self.objective
+        self._active = objective is not None and self.secondary_gain != 0.0 and robot.r > 0
+        # The constants of the compiled step (kernel.pack_plan), in two arrays.
         est = self.estimator
         image = isinstance(est, ImageEstimator) and est.iterations == 0
         if image:
             pts = est._features
-            P_h, minus_skew = pts.homogeneous, np.ascontiguousarray(pts.minus_skew)
+            P_h, minus_skew = pts.homogeneous, pts.minus_skew
             lam, sign = est.camera.focal_length, est.camera.sign
         else:
             P_h, minus_skew, lam, sign = np.zeros((0, 4)), np.zeros((0, 3, 3)), 1.0, 1.0
-        w_pc, w_rc = (float(x) for x in gains.control_weight)
-        flags = [self.null_space == "dynamic", gains.inertia_shaped, image, self.secondary_direction == "projected"]
-        self._kernel_flags = np.array(flags, dtype=np.int64)
-        self._kernel_scalars = np.array([w_pc, w_rc, lam, sign, self.condition_limit])
+        form = objective.compiled_form() if objective is not None else None
+        from .kernel import OBJECTIVE_GIVEN, pack_plan
+
+        kind, data, q_index, v_index = form if form is not None else (OBJECTIVE_GIVEN, (), (), ())
         self._kernel_image = image
-        self._kernel_constants = (
-            np.ascontiguousarray(axes, dtype=np.int64), self._kernel_flags, self._kernel_scalars,
-            np.ascontiguousarray(self._H_d_inv), np.ascontiguousarray(self._minus_Ad_d_inv_T),
-            np.ascontiguousarray(self._G), np.vstack([self._W_c, self._W_e, self._minus_K_e]),
-            np.ascontiguousarray(self._K_c_task), np.ascontiguousarray(gains.velocity, dtype=float),
-            P_h, minus_skew,
+        self._kernel_objective = kind
+        w_pc, w_rc = (float(x) for x in gains.control_weight)
+        flags = (self.null_space == "dynamic", gains.inertia_shaped, image,
+                 self.secondary_direction == "projected", self._active)
+        scalars = (w_pc, w_rc, lam, sign, self.condition_limit, self.secondary_gain)
+        self._plan = pack_plan(
+            robot.n, robot.m, axes, flags, scalars, self._H_d_inv, self._minus_Ad_d_inv_T, self._G, self._W_c,
+            self._W_e, self._minus_K_e, self._K_c_task, gains.velocity, P_h, minus_skew, kind, data, q_index, v_index,
         )
-        self._packed = None  # the layout of the kernel's packed output, set on first use
-        self._zeros_n = np.zeros(self.robot.n)
-        self._zeros_6 = np.zeros(6)
+        n = robot.n
+        self._given = np.zeros(6 + 2 * n + 1)  # [e_e, h, dh/dt, H] when Python computes them
+        self._given[-1] = np.nan
+        self._no_features = np.zeros((0, 2))
+        self._out_size = ControlOutput.size(n, robot.m)
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
         self._previous_basis = None
+        self._svd_start = np.eye(self.robot.m)
+
+    def step(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        measurement,
+        object_pose_estimate: pin.SE3,
+        commit: bool = True,
+    ) -> ControlOutput:
+        """The whole real-time step: from (q, dq), the measurement and g_bar_co to (tau, u_e, ...).
+
+        This is what a 1 kHz loop calls. With the compiled kernel it runs the Pinocchio calls
+        of ``Robot.update`` and hands Pinocchio's arrays straight to the kernel (no snapshot
+        of the robot state is made); otherwise it is ``compute(robot.update(q, dq), ...)``.
+
+        Args:
+            q, dq: Configuration (nq,) and joint velocity (nv,).
+            measurement: What the estimator measures (image features (k, 2), or g_co for the
+                exact estimator), or a function of the camera's world pose g_wc returning it
+                (a simulation measures the target from where the camera is).
+            object_pose_estimate: The estimator state g_bar_co.
+            commit: As for ``compute``.
+        """
+        if self._plan is None:
+            self._prepare()
+        robot = self.robot
+        kernel = _kernel() if self.use_kernel else None
+        if kernel is None or self._previous_basis is None or (
+            self._active and self._kernel_objective == kernel.OBJECTIVE_GIVEN
+        ):
+            state = robot.update(q, dq)
+            if callable(measurement):
+                measurement = measurement(state.camera_pose)
+            return self.compute(state, measurement, object_pose_estimate, commit)
+        J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
+        if callable(measurement):
+            measurement = measurement(camera_pose)
+        M, M_inv, C, g = robot.dynamics_views
+        out = self._run_kernel(kernel, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, object_pose_estimate, None)
+        if out is None:  # a step the numpy code must decide (it raises where it should)
+            return self.compute(robot.update(q, dq), measurement, object_pose_estimate, commit)
+        if commit:
+            self._previous_basis = out._get("basis")
+        return out
 
     def compute(
         self,
@@ -256,12 +278,7 @@ class PassivityController:
             commit: Keep this step's null-space basis as the reference for continuity
                 (False for intermediate integrator stages).
         """
-        prepared = self._prepared_for
-        if (
-            self.gains is not prepared[0]
-            or self.reference_pose is not prepared[1]
-            or self.estimator is not prepared[2]
-        ):
+        if self._plan is None:
             self._prepare()
         if self.use_kernel and self._previous_basis is not None:
             out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
@@ -291,7 +308,7 @@ class PassivityController:
         # Extended task space (12)-(16).
         ext = extended_task_space(state, robot.axes, self.null_space, self._previous_basis, self.condition_limit)
         if commit:
-            self._previous_basis = ext.basis
+            self._previous_basis = np.ascontiguousarray(ext.basis)
         J_e, Ji = ext.jacobian, ext.inverse
 
         # Secondary objective (18) and its exact rate.
@@ -346,7 +363,7 @@ class PassivityController:
         p_ec = e_c[:3]
         control_storage = 0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace))
         s = ext.singular_values
-        return ControlOutput(
+        return ControlOutput.from_fields(
             torque=tau,
             estimator_input=u_e,
             estimate_velocity=V_bar,
@@ -357,8 +374,6 @@ class PassivityController:
             desired_acceleration=xed_dot,
             desired_joint_velocity=qd_dot,
             joint_velocity_error=dq_err,
-            null_space_velocity=xed[m:],
-            null_space_velocity_error=xi[m:],
             dissipation=dissipation,
             kinetic_storage=0.5 * float(dq_err @ M_dq_err),
             control_storage=control_storage,
@@ -370,50 +385,50 @@ class PassivityController:
 
     def _compute_compiled(self, state, measurement, g_bar, commit) -> ControlOutput | None:
         """``compute`` by the compiled kernel, or None where the numpy code must decide."""
-        step = self._step_fn or _compiled_step()
-        if step is None:
+        kernel = _kernel()
+        if kernel is None:
             self.use_kernel = False
             return None
-        self._step_fn = step
-        robot = self.robot
+        # The kernel is compiled for Pinocchio's column-major arrays; M and M^-1 are symmetric.
+        M, M_inv, C = state.M, state.M_inv, state.C
+        out = self._run_kernel(
+            kernel, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
+            np.asfortranarray(C), state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
+            state.q, state.dq, measurement, g_bar, state,
+        )
+        if out is not None and commit:
+            self._previous_basis = out._get("basis")
+        return out
+
+    def _run_kernel(self, kernel, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, g_bar, state):
+        """One call of ``kernel.controller_step``; None when it declines."""
+        if self._plan is None:
+            self._prepare()
+        given = self._given
         if self._kernel_image:
-            features, e_e_given = np.asarray(measurement, dtype=float).reshape(-1), self._zeros_6
+            features = measurement
+            if type(features) is not np.ndarray or features.dtype != np.float64 or features.ndim != 2:
+                features = np.asarray(features, dtype=float).reshape(-1, 2)
         else:
-            features = self._zeros_6
-            e_e_given = self.estimator.estimation_error(measurement, g_bar)
-        objective = self.objective
-        active = objective is not None and self.secondary_gain != 0.0 and robot.r > 0
-        if active:
-            objective_value, h, h_dot = objective.evaluate(state)
-        else:
-            objective_value = objective.value(state) if objective is not None else float("nan")
-            h = h_dot = self._zeros_n
-        # Options a user may change on a live controller are read at every call.
-        self._kernel_flags[3] = self.secondary_direction == "projected"
-        self._kernel_scalars[4] = self.condition_limit
-        res = step(
-            state.M, state.M_inv, state.C, state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
-            state.dq, self._previous_basis, g_bar.homogeneous, features, e_e_given, h, h_dot,
-            self.secondary_gain, active, *self._kernel_constants,
-        )
-        if not res[0]:
+            features = self._no_features
+            given[:6] = self.estimator.estimation_error(measurement, g_bar)
+        if self._kernel_objective == kernel.OBJECTIVE_GIVEN and self.objective is not None:
+            if state is None:
+                state = self.robot.update(q, dq)
+            n = self.robot.n
+            if self._active:
+                given[-1], given[6 : 6 + n], given[6 + n : 6 + 2 * n] = self.objective.evaluate(state)
+            else:
+                given[-1] = self.objective.value(state)
+        packed = np.empty(self._out_size)
+        plan_f, plan_i = self._plan
+        if not kernel.controller_step(
+            M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self._svd_start, g_bar.homogeneous,
+            features, given, plan_f, plan_i, packed,
+        ):
             return None
-        packed = res[1]
-        if self._packed is None:
-            self._packed = [(a, b, shape) for _, a, b, shape in _packed_layout(robot.n, robot.m)]
-        (tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err,
-         J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s) = [
-            packed[a:b] if len(shape) == 1 else packed[a:b].reshape(shape) for a, b, shape in self._packed
-        ]
-        m = robot.m
-        ext = ExtendedTaskSpace(J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot, s, m)
-        if commit:
-            self._previous_basis = Z
-        return ControlOutput(
-            tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err, xed[m:], xi[m:],
-            res[2], res[3], res[4], objective_value, math.prod(s.tolist()),
-            float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"), ext,
-        )
+        return ControlOutput(packed, self.robot.n, self.robot.m)
+
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
         """1/2 w_pe |p_ee|^2 + w_re phi(R_ee) of (27) for a (true) g_ee."""

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "controller_step", "disabled", "packed_layout"]
+__all__ = ["AVAILABLE", "controller_step", "disabled", "forward_dynamics", "output_layout", "pack_plan"]
 
 
 def disabled() -> bool:
@@ -78,6 +78,20 @@ def _mmt(A, B):
             for k in range(b):
                 acc += A[i, k] * B[j, k]
             out[i, j] = acc
+    return out
+
+
+@_jit
+def _mtm(A, B):
+    """A.T @ B."""
+    a, b = A.shape
+    c = B.shape[1]
+    out = np.zeros((b, c))
+    for k in range(a):
+        for i in range(b):
+            x = A[k, i]
+            for j in range(c):
+                out[i, j] += x * B[k, j]
     return out
 
 
@@ -152,14 +166,17 @@ def _cho_solve(L, B):
 
 
 @_jit
-def _jacobi_svd(J):
+def _jacobi_svd(J, start):
     """Thin SVD J = L diag(s) R^T (L (m, m), s (m,) descending, R (n, m)) by one-sided Jacobi.
 
+    ``start`` (m, m) is an orthogonal first guess of L: the last step's L makes J^T L nearly
+    orthogonal already, so one or two sweeps finish (against about six from the identity).
+    The result does not depend on it beyond rounding (signs aside, which no output sees).
     Returns an empty s when it does not converge or J is rank deficient.
     """
     m, n = J.shape
-    A = np.ascontiguousarray(J.T)
-    V = np.eye(m)
+    A = _mtm(J, start)  # J^T start (n, m)
+    V = start.copy()
     converged = False
     for _ in range(60):
         off = 0.0
@@ -267,7 +284,9 @@ def _aligned_basis(Zp, R):
 
 @_jit
 def _image_error(features, P_h, minus_skew, lam, sign, H):
-    """Linearized image-based e_e: xi = (J_f^T J_f)^-1 J_f^T (f - f_bar), e_e = e(exp(xi^))."""
+    """Linearized image-based e_e: xi = (J_f^T J_f)^-1 J_f^T (f - f_bar), e_e = e(exp(xi^)).
+
+    ``features`` (k, 2) are the measured image points."""
     k = P_h.shape[0]
     N = np.zeros((6, 7))  # [J_f^T J_f | J_f^T residual]
     row = np.empty(7)
@@ -284,7 +303,7 @@ def _image_error(features, P_h, minus_skew, lam, sign, H):
                 row[a] = (H[j, a] - u * H[2, a]) * scale
             for a in range(3):
                 row[3 + a] = row[0] * minus_skew[i, 0, a] + row[1] * minus_skew[i, 1, a] + row[2] * minus_skew[i, 2, a]
-            row[6] = features[2 * i + j] - f_scale * pc[j]
+            row[6] = features[i, j] - f_scale * pc[j]
             for a in range(6):
                 ra = row[a]
                 for b in range(7):
@@ -324,24 +343,68 @@ def _exp6_error(xi):
     return out
 
 
+#: Positions in the integer plan of ``_step`` (see ``pack_plan``).
+_I_N, _I_M, _I_K, _I_DYNAMIC, _I_SHAPED, _I_IMAGE, _I_PROJECTED, _I_ACTIVE, _I_OBJECTIVE, _I_LIMITED = range(10)
+_I_HEAD = 10
+#: Positions in the float plan (the gains and the other constants of the law).
+_F_W_PC, _F_W_RC, _F_LAMBDA, _F_SIGN, _F_CONDITION, _F_K2 = range(6)
+_F_HEAD = 8
+#: Objectives the kernel evaluates itself; any other is evaluated in Python and handed in.
+OBJECTIVE_GIVEN, OBJECTIVE_POSTURE, OBJECTIVE_JOINT_LIMITS = 0, 2, 3
+
+
 @_jit
-def _step(
-    M, M_inv, C, g, J6, J6_dot, dq, Zp, H_bar, features, e_e_given, h, h_dot, k2, active,
-    axes, flags, scalars, H_d_inv, minus_AdT, G, vec6, K_c_task, K_xi, P_h, minus_skew,
-):
-    """One controller evaluation: (ok, packed outputs, dissipation, kinetic, control storage).
+def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, given, plan_f, plan_i, out):
+    """One controller evaluation written into ``out`` (layout ``output_layout``); 1 if done.
 
-    ok False (nothing computed) asks for the numpy code. The packed layout is ``packed_layout``.
+    ``svd_start`` (m, m) is the first guess of J_b's left singular vectors; the step
+    overwrites it with this step's (see ``_jacobi_svd``).
 
-    flags = [dynamic, inertia_shaped, image, projected]; scalars = [w_pc, w_rc, lambda,
-    sign, condition guard]; vec6 = [W_c; W_e; -K_e].
+    0 (nothing written that counts) leaves the step to the numpy code: cond(J_b) past the
+    guard, a basis turned too far to align, or a factorisation that failed.
+
+    M and M_inv are read from their upper triangles only (Pinocchio fills only the upper
+    triangle of M^-1), so Pinocchio's own arrays can be passed as they are. ``given`` is
+    [e_e (6) when the estimate is not the linearized image one, h (n), dh/dt (n), H] for an
+    objective evaluated in Python. ``plan_f`` and ``plan_i`` are the constants ``pack_plan``
+    lays out: gains, g_d^-1, the feature points, the task axes, the objective's data.
     """
-    n = M.shape[0]
-    m = axes.shape[0]
+    n, m, k = plan_i[_I_N], plan_i[_I_M], plan_i[_I_K]
     r = n - m
-    dynamic, shaped, image, projected = flags[0] != 0, flags[1] != 0, flags[2] != 0, flags[3] != 0
-    w_pc, w_rc, lam, sign, cond_guard = scalars[0], scalars[1], scalars[2], scalars[3], scalars[4]
-    fail = (False, np.empty(0), 0.0, 0.0, 0.0)
+    dynamic, shaped, image = plan_i[_I_DYNAMIC] != 0, plan_i[_I_SHAPED] != 0, plan_i[_I_IMAGE] != 0
+    projected, active, kind, n_lim = plan_i[_I_PROJECTED] != 0, plan_i[_I_ACTIVE] != 0, plan_i[_I_OBJECTIVE], plan_i[_I_LIMITED]
+    axes = plan_i[_I_HEAD : _I_HEAD + m]
+    q_index = plan_i[_I_HEAD + m : _I_HEAD + m + n_lim]
+    v_index = plan_i[_I_HEAD + m + n_lim : _I_HEAD + m + 2 * n_lim]
+    w_pc, w_rc, lam, sign = plan_f[_F_W_PC], plan_f[_F_W_RC], plan_f[_F_LAMBDA], plan_f[_F_SIGN]
+    cond_guard, k2 = plan_f[_F_CONDITION], plan_f[_F_K2]
+    o = _F_HEAD
+    H_d_inv = plan_f[o : o + 16].reshape((4, 4))
+    o += 16
+    minus_AdT = plan_f[o : o + 36].reshape((6, 6))
+    o += 36
+    G = plan_f[o : o + 6 * m].reshape((m, 6))
+    o += 6 * m
+    W_c, W_e, minus_K_e = plan_f[o : o + 6], plan_f[o + 6 : o + 12], plan_f[o + 12 : o + 18]
+    o += 18
+    K_c_task = plan_f[o : o + m]
+    o += m
+    K_xi = plan_f[o : o + n]
+    o += n
+    P_h = plan_f[o : o + 4 * k].reshape((k, 4))
+    o += 4 * k
+    minus_skew = plan_f[o : o + 9 * k].reshape((k, 3, 3))
+    o += 9 * k
+
+    # Symmetric M and M^-1 from their upper triangles.
+    Ms = np.empty((n, n))
+    Mi = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            Ms[i, j] = M[i, j]
+            Ms[j, i] = M[i, j]
+            Mi[i, j] = M_inv[i, j]
+            Mi[j, i] = M_inv[i, j]
 
     # Body Jacobian on the task axes, its SVD and the aligned null-space basis.
     J = np.empty((m, n))
@@ -350,21 +413,22 @@ def _step(
         for j in range(n):
             J[i, j] = J6[axes[i], j]
             J_dot[i, j] = J6_dot[axes[i], j]
-    Lsv, s, R = _jacobi_svd(J)
+    Lsv, s, R = _jacobi_svd(J, svd_start)
     if s.shape[0] == 0 or not s[0] <= cond_guard * s[m - 1]:
-        return fail
+        return 0
+    svd_start[:, :] = Lsv
     if r > 0:
         Z = _aligned_basis(Zp, R)
         if Z.shape[0] == 0:
-            return fail
+            return 0
     else:
         Z = np.empty((0, n))
     J_pinv = np.empty((n, m))  # R diag(1/s) L^T
     for i in range(n):
         for j in range(m):
             acc = 0.0
-            for k in range(m):
-                acc += R[i, k] / s[k] * Lsv[j, k]
+            for kk in range(m):
+                acc += R[i, kk] / s[kk] * Lsv[j, kk]
             J_pinv[i, j] = acc
     Z_dot = _mmt(_mmt(Z, J_dot), J_pinv)
     for i in range(r):
@@ -373,10 +437,10 @@ def _step(
 
     # J_n and J_e^-1 = [J^#, Z^T] (15).
     if dynamic:
-        ZM = _mm(Z, M)
+        ZM = _mm(Z, Ms)
         A = _mmt(ZM, Z)
         M_dot = C + C.T
-        Y = _mm(Z_dot, M) + _mm(Z, M_dot)
+        Y = _mm(Z_dot, Ms) + _mm(Z, M_dot)
         A_dot = _mmt(Y, Z) + _mmt(ZM, Z_dot)
         if r == 1:
             a = A[0, 0]
@@ -385,54 +449,71 @@ def _step(
         elif r > 1:
             LA = _cholesky(A)
             if LA.shape[0] == 0:
-                return fail
+                return 0
             J_n = _cho_solve(LA, ZM)
             J_n_dot = _cho_solve(LA, Y - _mm(A_dot, J_n))
         else:
             J_n, J_n_dot = ZM, Y
-        MiJt = _mmt(M_inv, J)  # (n, m)
+        MiJt = _mmt(Mi, J)  # (n, m)
         LJ = _cholesky(_mm(J, MiJt))
         if LJ.shape[0] == 0:
-            return fail
+            return 0
         J_task_inv = np.ascontiguousarray(_cho_solve(LJ, np.ascontiguousarray(MiJt.T)).T)
     else:
         J_n, J_n_dot, J_task_inv = Z, Z_dot, J_pinv
-    J_e = np.empty((n, n))
-    J_e_dot = np.empty((n, n))
-    J_e_inv = np.empty((n, n))
+
+    # The output array: vectors, scalars, then the extended task space (output_layout).
+    o_tau, o_ue, o_vbar, o_ec, o_ee = 0, n, n + 6, n + 12, n + 18
+    o_xi, o_xed, o_xed_dot, o_qd, o_dqe = n + 24, 2 * n + 24, 3 * n + 24, 4 * n + 24, 5 * n + 24
+    o_sc = 6 * n + 24
+    o_s = o_sc + 6
+    o_je = o_s + m
+    J_e = out[o_je : o_je + n * n].reshape((n, n))
+    J_e_dot = out[o_je + n * n : o_je + 2 * n * n].reshape((n, n))
+    J_e_inv = out[o_je + 2 * n * n : o_je + 3 * n * n].reshape((n, n))
+    J_e_inv_dot = out[o_je + 3 * n * n : o_je + 4 * n * n].reshape((n, n))
+    o_z = o_je + 4 * n * n
     J_e[:m] = J
     J_e[m:] = J_n
     J_e_dot[:m] = J_dot
     J_e_dot[m:] = J_n_dot
     J_e_inv[:, :m] = J_task_inv
     J_e_inv[:, m:] = Z.T
-    J_e_inv_dot = _mm(_mm(J_e_inv, J_e_dot), J_e_inv)
+    P = _mm(_mm(J_e_inv, J_e_dot), J_e_inv)
     for i in range(n):
         for j in range(n):
-            J_e_inv_dot[i, j] = -J_e_inv_dot[i, j]
+            J_e_inv_dot[i, j] = -P[i, j]
+    for i in range(r):
+        for j in range(n):
+            out[o_z + i * n + j] = Z[i, j]
+            out[o_z + r * n + i * n + j] = Z_dot[i, j]
+    for i in range(m):
+        out[o_s + i] = s[i]
 
     # Visual errors and the outputs nu (26): g_ec = g_d^-1 g_bar.
     H_ec = _mm(H_d_inv, H_bar)
-    e_c = np.empty(6)
+    e_c = out[o_ec : o_ec + 6]
     e_c[0], e_c[1], e_c[2] = H_ec[0, 3], H_ec[1, 3], H_ec[2, 3]
     e_c[3] = 0.5 * H_ec[2, 1] - 0.5 * H_ec[1, 2]
     e_c[4] = 0.5 * H_ec[0, 2] - 0.5 * H_ec[2, 0]
     e_c[5] = 0.5 * H_ec[1, 0] - 0.5 * H_ec[0, 1]
+    e_e = out[o_ee : o_ee + 6]
     if image:
-        e_e = _image_error(features, P_h, minus_skew, lam, sign, H_bar)
-        if e_e.shape[0] == 0:
-            return fail
+        err = _image_error(features, P_h, minus_skew, lam, sign, H_bar)
+        if err.shape[0] == 0:
+            return 0
+        e_e[:] = err
     else:
-        e_e = e_e_given.copy()
-    We = vec6[0] * e_c
+        e_e[:] = given[:6]
+    We = W_c * e_c
     nu_c = _mv(minus_AdT, We)
     nu_e = np.empty(6)
-    u_e = np.empty(6)
+    u_e = out[o_ue : o_ue + 6]
     for i in range(3):
-        nu_e[i] = We[0] * H_ec[0, i] + We[1] * H_ec[1, i] + We[2] * H_ec[2, i] - vec6[1, i] * e_e[i]
-        nu_e[3 + i] = We[3] * H_ec[0, i] + We[4] * H_ec[1, i] + We[5] * H_ec[2, i] - vec6[1, 3 + i] * e_e[3 + i]
+        nu_e[i] = We[0] * H_ec[0, i] + We[1] * H_ec[1, i] + We[2] * H_ec[2, i] - W_e[i] * e_e[i]
+        nu_e[3 + i] = We[3] * H_ec[0, i] + We[4] * H_ec[1, i] + We[5] * H_ec[2, i] - W_e[3 + i] * e_e[3 + i]
     for i in range(6):
-        u_e[i] = vec6[2, i] * nu_e[i]
+        u_e[i] = minus_K_e[i] * nu_e[i]
 
     # Estimator dynamics (5): V_bar = u_e - Ad(g_bar^-1) J_b dq, and e_c_dot.
     V = _mv(J6, dq)
@@ -440,7 +521,7 @@ def _step(
     l0 = V[0] - (py * V[5] - pz * V[4])
     l1 = V[1] - (pz * V[3] - px * V[5])
     l2 = V[2] - (px * V[4] - py * V[3])
-    V_bar = np.empty(6)
+    V_bar = out[o_vbar : o_vbar + 6]
     for i in range(3):
         V_bar[i] = u_e[i] - (H_bar[0, i] * l0 + H_bar[1, i] * l1 + H_bar[2, i] * l2)
         V_bar[3 + i] = u_e[3 + i] - (H_bar[0, i] * V[3] + H_bar[1, i] * V[4] + H_bar[2, i] * V[5])
@@ -452,9 +533,36 @@ def _step(
             trace * V_bar[3 + i] - (V_bar[3] * H_ec[0, i] + V_bar[4] * H_ec[1, i] + V_bar[5] * H_ec[2, i])
         )
 
+    # The secondary objective H, h = grad H and dh/dt.
+    h = np.zeros(n)
+    h_dot = np.zeros(n)
+    if kind == OBJECTIVE_POSTURE:  # H = -1/2 |q_ref - q|^2 on vector-space joints
+        value = 0.0
+        for i in range(n):
+            d = plan_f[o + i] - q[i]
+            h[i] = d
+            h_dot[i] = -dq[i]
+            value += d * d
+        value = -0.5 * value
+    elif kind == OBJECTIVE_JOINT_LIMITS:  # cubic potentials inside the margins
+        lower, upper, delta = plan_f[o : o + n_lim], plan_f[o + n_lim : o + 2 * n_lim], plan_f[o + 2 * n_lim : o + 3 * n_lim]
+        value = 0.0
+        for i in range(n_lim):
+            x = q[q_index[i]]
+            s_hi = max(0.0, (x - (upper[i] - delta[i])) / delta[i])
+            s_lo = max(0.0, ((lower[i] + delta[i]) - x) / delta[i])
+            h[v_index[i]] = -3.0 * (s_hi * s_hi - s_lo * s_lo) / delta[i]
+            h_dot[v_index[i]] = (-6.0 * (s_hi + s_lo) / (delta[i] * delta[i])) * dq[v_index[i]]
+            value += s_hi * s_hi * s_hi + s_lo * s_lo * s_lo
+        value = -value
+    else:
+        value = given[6 + 2 * n]
+        h[:] = given[6 : 6 + n]
+        h_dot[:] = given[6 + n : 6 + 2 * n]
+
     # x_ed_dot, its rate and the torque of (23) through (20).
-    xed = np.empty(n)
-    xed_dot = np.empty(n)
+    xed = out[o_xed : o_xed + n]
+    xed_dot = out[o_xed_dot : o_xed_dot + n]
     xed[:m] = _mv(G, e_c)
     xed_dot[:m] = _mv(G, e_c_dot)
     if active and r > 0:
@@ -467,16 +575,21 @@ def _step(
     else:
         xed[m:] = 0.0
         xed_dot[m:] = 0.0
-    qd_dot = _mv(J_e_inv, xed)
+    qd_dot = out[o_qd : o_qd + n]
+    qd_dot[:] = _mv(J_e_inv, xed)
     qd_ddot = _mv(J_e_inv, xed_dot) + _mv(J_e_inv_dot, xed)
-    xi = _mv(J_e, dq) - xed
-    dq_err = dq - qd_dot
-    M_dq_err = _mv(M, dq_err)
-    tau = _mv(M, qd_ddot) + _mv(C, qd_dot) + g - _mtv(J6, nu_c)
+    xi = out[o_xi : o_xi + n]
+    xi[:] = _mv(J_e, dq) - xed
+    dq_err = out[o_dqe : o_dqe + n]
+    dq_err[:] = dq - qd_dot
+    M_dq_err = _mv(Ms, dq_err)
+    tau = out[o_tau : o_tau + n]
+    tau[:] = _mv(Ms, qd_ddot) + _mv(C, qd_dot) + g - _mtv(J6, nu_c)
     if shaped:
-        k = K_xi[0]
-        tau -= k * M_dq_err
-        diss = k * np.dot(dq_err, M_dq_err)
+        k_xi = K_xi[0]
+        for i in range(n):
+            tau[i] -= k_xi * M_dq_err[i]
+        diss = k_xi * np.dot(dq_err, M_dq_err)
     else:
         Kx = K_xi * xi
         tau -= _mtv(J_e, Kx)
@@ -486,36 +599,80 @@ def _step(
         diss += nc * (K_c_task[i] * nc)
     diss -= np.dot(nu_e, u_e)
     pp = e_c[0] * e_c[0] + e_c[1] * e_c[1] + e_c[2] * e_c[2]
-    control_storage = 0.5 * w_pc * pp + w_rc * (0.5 * (3.0 - trace))
-    kinetic = 0.5 * np.dot(dq_err, M_dq_err)
-    # One packed array: returning many arrays costs ~1 us each in boxing (see PACKED_LAYOUT).
-    out = np.empty(6 * n + 24 + 4 * n * n + 2 * r * n + m)
-    o = 0
-    for v in (tau, u_e, V_bar, e_c, e_e, xi, xed, xed_dot, qd_dot, dq_err):
-        out[o : o + v.shape[0]] = v
-        o += v.shape[0]
-    for A2 in (J_e, J_e_dot, J_e_inv, J_e_inv_dot, Z, Z_dot):
-        rows, cols = A2.shape
-        for i in range(rows):
-            out[o : o + cols] = A2[i]
-            o += cols
-    out[o : o + m] = s
-    return (True, out, diss, kinetic, control_storage)
+    manipulability = 1.0
+    for i in range(m):
+        manipulability *= s[i]
+    out[o_sc] = diss
+    out[o_sc + 1] = 0.5 * np.dot(dq_err, M_dq_err)
+    out[o_sc + 2] = 0.5 * w_pc * pp + w_rc * (0.5 * (3.0 - trace))
+    out[o_sc + 3] = value
+    out[o_sc + 4] = manipulability
+    out[o_sc + 5] = s[0] / s[m - 1]
+    return 1
 
 
-def packed_layout(n: int, m: int) -> list[tuple[str, int, int, tuple[int, ...]]]:
-    """(name, start, stop, shape) of each output in the packed array of ``controller_step``."""
+@_jit
+def _forward_dynamics(M_inv, C, g, dq, tau, out):
+    """out = M^-1 (tau - C dq - N) of (19), M^-1 read from its upper triangle."""
+    n = dq.shape[0]
+    b = np.empty(n)
+    for i in range(n):
+        acc = tau[i] - g[i]
+        for j in range(n):
+            acc -= C[i, j] * dq[j]
+        b[i] = acc
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (M_inv[i, j] if i <= j else M_inv[j, i]) * b[j]
+        out[i] = acc
+
+
+def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] | None]]:
+    """name -> (start, stop, shape) in the packed output of one step; shape None for a float.
+
+    The vectors and scalars come first (a recorder copies that head in one go), then the
+    extended task space. ``null_space_velocity`` and its error are the tails of x_ed_dot, xi_e.
+    """
     r = n - m
-    items = [("tau", (n,)), ("u_e", (6,)), ("V_bar", (6,)), ("e_c", (6,)), ("e_e", (6,)), ("xi", (n,)),
-             ("xed", (n,)), ("xed_dot", (n,)), ("qd_dot", (n,)), ("dq_err", (n,)), ("J_e", (n, n)),
-             ("J_e_dot", (n, n)), ("J_e_inv", (n, n)), ("J_e_inv_dot", (n, n)), ("Z", (r, n)),
-             ("Z_dot", (r, n)), ("s", (m,))]
-    out, o = [], 0
+    items = [("torque", (n,)), ("estimator_input", (6,)), ("estimate_velocity", (6,)), ("control_error", (6,)),
+             ("estimation_error", (6,)), ("velocity_error", (n,)), ("desired_velocity", (n,)),
+             ("desired_acceleration", (n,)), ("desired_joint_velocity", (n,)), ("joint_velocity_error", (n,)),
+             ("dissipation", None), ("kinetic_storage", None), ("control_storage", None),
+             ("objective_value", None), ("manipulability", None), ("condition_number", None),
+             ("singular_values", (m,)), ("jacobian", (n, n)), ("jacobian_rate", (n, n)), ("inverse", (n, n)),
+             ("inverse_rate", (n, n)), ("basis", (r, n)), ("basis_rate", (r, n))]
+    out, o = {}, 0
     for name, shape in items:
-        size = int(np.prod(shape))
-        out.append((name, o, o + size, shape))
+        size = 1 if shape is None else int(np.prod(shape))
+        out[name] = (o, o + size, shape)
         o += size
+    a = out["desired_velocity"][0]
+    out["null_space_velocity"] = (a + m, a + n, (r,))
+    a = out["velocity_error"][0]
+    out["null_space_velocity_error"] = (a + m, a + n, (r,))
+    out["size"] = (0, o, None)
+    out["head"] = (0, out["singular_values"][0], None)
     return out
 
 
+def pack_plan(n, m, axes, flags, scalars, H_d_inv, minus_AdT, G, W_c, W_e, minus_K_e, K_c_task, K_xi,
+              P_h, minus_skew, objective_kind, objective_data=(), q_index=(), v_index=()):
+    """The float and integer plans ``_step`` reads its constants from (one array each).
+
+    flags = (dynamic, inertia_shaped, image, projected, active); scalars = (w_pc, w_rc,
+    lambda, sign, condition guard, K_2nd). ``objective_data`` is q_ref for the posture
+    objective, [lower, upper, delta] of the limited joints for the joint-limit one.
+    """
+    k = P_h.shape[0]
+    ints = [n, m, k, *(int(bool(f)) for f in flags), int(objective_kind), len(q_index)]
+    plan_i = np.array(ints + list(axes) + list(q_index) + list(v_index), dtype=np.int64)
+    head = np.zeros(_F_HEAD)
+    head[: len(scalars)] = scalars
+    parts = [head, H_d_inv, minus_AdT, G, W_c, W_e, minus_K_e, K_c_task, K_xi, P_h, minus_skew, *objective_data]
+    plan_f = np.concatenate([np.asarray(p, dtype=float).reshape(-1) for p in parts])
+    return plan_f, plan_i
+
+
 controller_step = _step
+forward_dynamics = _forward_dynamics

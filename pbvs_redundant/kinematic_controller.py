@@ -114,6 +114,14 @@ class KinematicController:
         """Forget the previous null-space basis (start of a new trajectory)."""
         self._previous_basis = None
 
+    def step(self, q, dq, measurement, object_pose_estimate: pin.SE3, commit: bool = True) -> ControlOutput:
+        """``compute(robot.update(q, dq), ...)``; ``measurement`` may be a function of the camera
+        pose g_wc, as for ``PassivityController.step``."""
+        state = self.robot.update(q, dq)
+        if callable(measurement):
+            measurement = measurement(state.camera_pose)
+        return self.compute(state, measurement, object_pose_estimate, commit)
+
     def compute(
         self,
         state: RobotState,
@@ -165,7 +173,7 @@ class KinematicController:
         J_e_inv = np.concatenate((dec.pseudo_inverse, Z.T), axis=1)
         zero = np.zeros_like(J_e)
         nan = np.full(robot.n, np.nan)
-        return ControlOutput(
+        return ControlOutput.from_fields(
             torque=tau,
             estimator_input=u_e,
             estimate_velocity=V_bar,

@@ -135,6 +135,10 @@ class Robot:
         if sum(masses) <= 0.0:
             raise ModelError(f'robot "{self.name}" has no link with mass: dynamics need inertias')
         self.data = model.createData()
+        #: Pinocchio's own arrays (M and M^-1 upper triangles, C, N) that every pass overwrites:
+        #: views, read once here because each attribute read builds a new array object (~0.7 us).
+        self.dynamics_views = (self.data.M, self.data.Minv, self.data.C, self.data.g)
+        self._pass_arguments = (None, None)
         self._scratch = model.createData()
         self._plant = model.createData()
         # 1 above the diagonal, 1/2 on it, 0 below: M = H * M_upper + (H * M_upper)^T.
@@ -316,13 +320,14 @@ class Robot:
             )
 
     # ------------------------------------------------------------------ the update point
-    def update(self, q: np.ndarray, dq: np.ndarray) -> RobotState:
-        """Every Pinocchio call of one controller step at (q, dq); returns what they computed.
+    def dynamics_pass(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, pin.SE3]:
+        """Every Pinocchio call of one controller step at (q, dq): (J_b, dJ_b/dt, g_wc).
 
         The set is the cheapest that gives M, M^-1, C, N, J_b and dJ_b/dt: the Coriolis pass
         also runs the forward kinematics and fills the joint Jacobians and their rates
         (exactly what ``computeJointJacobiansTimeVariation`` would), so it comes last and the
-        frame Jacobians read it directly.
+        frame Jacobians read it directly. M, M^-1 (upper triangles), C and N stay in
+        ``dynamics_views`` until the next pass; ``update`` takes a snapshot of them.
         """
         model, data, fid = self.model, self.data, self.camera_frame_id
         pin.crba(model, data, q)
@@ -332,6 +337,18 @@ class Robot:
         J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
         J6_dot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
         camera_pose = pin.updateFramePlacement(model, data, fid)  # a copy, not a view
+        self._pass_arguments = (q, dq)
+        return J6, J6_dot, camera_pose
+
+    def views_are_for(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether ``dynamics_views`` hold the last pass at these very arrays (not copies)."""
+        done = self._pass_arguments
+        return done[0] is q and done[1] is dq
+
+    def update(self, q: np.ndarray, dq: np.ndarray) -> RobotState:
+        """``dynamics_pass`` at (q, dq), with a snapshot of what it computed."""
+        J6, J6_dot, camera_pose = self.dynamics_pass(q, dq)
+        data = self.data
         # Only the upper triangles of M and M^-1 are guaranteed: mirror them (the diagonal
         # is halved and doubled, which is exact).
         half = self._upper_half

@@ -287,7 +287,6 @@ def run_sampled(sim, progress=False):
             interrupts.check()
             t = k * T
             state = robot.update(q, dq)
-            sim._last_state = state
             g_wc = state.camera_pose
             g_wo = sim.motion.pose(t, sim.world_object_pose)
             g_co = g_wc.actInv(g_wo)
@@ -316,7 +315,7 @@ def run_sampled(sim, progress=False):
                 supply += controller.estimation_supply(g_ee, V_wo)
             if k % sim.record_every == 0 or k == steps:
                 i = rec.i
-                rec.record(t, q, dq, out, V, supply, dissipated, supplied, g_co, g, g_ee)
+                rec.record(t, q, dq, out, V, supply, dissipated, supplied, g_co, g, g_wc)
                 extra["visible_features"][i] = int(cam._visible.sum())
                 extra["image_age"][i] = cam.image_age(t)
                 extra["features_measured"][i] = (

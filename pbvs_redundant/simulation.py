@@ -160,7 +160,17 @@ class Simulation:
         self._limits = JointLimitObjective(robot) if _has_limits(robot) else None
         self._zero_torque = np.zeros(robot.nv)
         self._target_key, self._target_memo = None, {}
-        self._last_state = None
+        self._g_wo = self._g_co = self._camera_pose = None
+
+    @property
+    def _fast_plant(self):
+        """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
+        if self.plant is not self.robot or not getattr(self.controller, "use_kernel", False):
+            return None
+        from .controller import _kernel
+
+        kernel = _kernel()
+        return None if kernel is None else kernel.forward_dynamics
 
     def _setup_mode(self, mode, period, rate, latency, noise, seed, timeout, compensation):
         if mode not in SIMULATION_MODES:
@@ -223,22 +233,22 @@ class Simulation:
 
     # ------------------------------------------------------------------ one evaluation
     def _evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
-        robot = self.robot
-        state = robot.update(q, dq)
-        self._last_state = state
         g_wo, V_wo = self._target_at(t)
-        g_co = state.camera_pose.actInv(g_wo)  # g_wc^-1 g_wo
-        measurement = self.controller.estimator.measure(g_co)
-        out = self.controller.compute(state, measurement, g_bar, commit=commit)
+        self._g_wo = g_wo
+        # The controller's step runs the robot's Pinocchio pass, then asks _measure for the
+        # features the camera sees from there.
+        out = self.controller.step(q, dq, self._measure, g_bar, commit=commit)
+        g_co = self._g_co
         static = self._static
+        tau = out.torque
         if self.disturbance is None:
             tau_d = self._zero_torque
-            ddq = self.plant.forward_dynamics(q, dq, out.torque)
             supply = 0.0
         else:
             tau_d = np.asarray(self.disturbance(t), float)
-            ddq = self.plant.forward_dynamics(q, dq, out.torque + tau_d)
+            tau = tau + tau_d
             supply = float(out.joint_velocity_error @ tau_d)
+        ddq = self._forward_dynamics(q, dq, tau)
         # The storage and the true g_ee are only read at committed (recorded) evaluations;
         # intermediate RK4 stages need g_ee only for the supply of a moving target.
         if commit or not static:
@@ -252,6 +262,27 @@ class Simulation:
         if not static:
             supply += self.controller.estimation_supply(g_ee, V_wo)
         return ddq, out, V, supply, g_co, g_ee, tau_d
+
+    def _measure(self, camera_pose: pin.SE3):
+        """What the estimator measures of the target from the camera pose g_wc (kept for the record)."""
+        self._camera_pose = camera_pose
+        g_co = self._g_co = camera_pose.actInv(self._g_wo)  # g_wc^-1 g_wo
+        return self.controller.estimator.measure(g_co)
+
+    def _forward_dynamics(self, q, dq, tau) -> np.ndarray:
+        """Joint acceleration of the plant (19) under tau.
+
+        When the plant is the controller's own model and the controller's step has just run
+        its Pinocchio pass at this very (q, dq), M^-1 (tau - C dq - N) from that pass is the
+        plant's acceleration (ABA computes the same, to rounding); otherwise ABA runs.
+        """
+        fast = self._fast_plant
+        if fast is not None and self.robot.views_are_for(q, dq):
+            ddq = np.empty(self.robot.nv)
+            M_inv, C, g = self.robot.dynamics_views[1:]
+            fast(M_inv, C, g, dq, tau, ddq)
+            return ddq
+        return self.plant.forward_dynamics(q, dq, tau)
 
     # ------------------------------------------------------------------ the run
     def run(self, progress: bool | Callable[[int, int], None] = False) -> Result:
@@ -291,7 +322,7 @@ class Simulation:
                     rec.warnings.append(note)
                     warnings.warn(note, SingularityWarning, stacklevel=2)
                 if step % self.record_every == 0 or step == self.steps:
-                    rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, g_ee)
+                    rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self._camera_pose)
                 self._check(t, dq, V, V0, supplied_abs, o1)
                 if step == self.steps:
                     break
@@ -406,80 +437,101 @@ def _progress_bar(progress, steps):
 
 
 class _Recorder:
-    """Preallocated arrays for the samples of one run."""
+    """Preallocated arrays for the samples of one run.
+
+    A sample costs a few row copies: the head of the controller's packed output (every
+    vector and scalar) goes in one; what derives from the recorded poses and q (image
+    features, the true e_e, obstacle and joint-limit distances) is computed for all samples
+    at once in ``result``.
+    """
 
     def __init__(self, sim: Simulation, capacity: int):
         self.warnings: list[str] = []
         r = sim.robot
-        k = sim.points.shape[0]
         self.sim = sim
         self.i = 0
         z = np.zeros
+        lay = ControlOutput.layout(r.n, r.m)
+        self.layout = lay
+        self.head = z((capacity, lay["head"][1]))
         self.a = {
             "t": z(capacity),
             "q": z((capacity, r.nq)),
             "dq": z((capacity, r.nv)),
-            "tau": z((capacity, r.nv)),
-            "e_c": z((capacity, 6)),
-            "e_e": z((capacity, 6)),
-            "e_e_true": z((capacity, 6)),
-            "xi_e": z((capacity, r.nv)),
-            "xnd_dot": z((capacity, r.r)),
-            "xi_n": z((capacity, r.r)),
             "V": z(capacity),
-            "dissipation": z(capacity),
             "dissipated": z(capacity),
             "supply": z(capacity),
             "supplied": z(capacity),
-            "manipulability": z(capacity),
-            "condition_number": z(capacity),
-            "objective": z(capacity),
             "g_co": z((capacity, 4, 4)),
             "g_co_est": z((capacity, 4, 4)),
-            "features": z((capacity, k, 2)),
-            "features_est": z((capacity, k, 2)),
             "camera_position": z((capacity, 3)),
         }
-        if sim.obstacles:
-            self.a["min_obstacle_distance"] = z(capacity)
-            self.a["obstacle_distance"] = z((capacity, len(sim.obstacles)))
-        if sim._limits is not None:
-            self.a["joint_limit_distance"] = z(capacity)
+        self._width = lay["head"][1]
 
-    def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, g_ee):
-        a, i, sim = self.a, self.i, self.sim
+    def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, camera_pose):
+        a, i = self.a, self.i
+        self.head[i] = out.packed[: self._width]
         a["t"][i] = t
-        a["q"][i], a["dq"][i], a["tau"][i] = q, dq, out.torque
-        a["e_c"][i], a["e_e"][i], a["e_e_true"][i] = out.control_error, out.estimation_error, error_vector(g_ee)
-        a["xi_e"][i] = out.velocity_error
-        a["xnd_dot"][i], a["xi_n"][i] = out.null_space_velocity, out.null_space_velocity_error
-        a["V"][i], a["dissipation"][i], a["dissipated"][i] = V, out.dissipation, dissipated
-        a["supply"][i], a["supplied"][i] = supply, supplied
-        a["manipulability"][i], a["condition_number"][i] = out.manipulability, out.condition_number
-        a["objective"][i] = out.objective_value
-        a["g_co"][i], a["g_co_est"][i] = g_co.homogeneous, g_bar.homogeneous
-        a["features"][i] = sim.camera.project_pose(g_co, sim.points)
-        a["features_est"][i] = sim.camera.project_pose(g_bar, sim.points)
-        if sim.obstacles:
-            pts = sim.robot.joint_positions(q)
-            a["camera_position"][i] = pts[-1]
-            d = [w.signed_distance(pts) for w in sim.obstacles]
-            a["obstacle_distance"][i] = d
-            a["min_obstacle_distance"][i] = min(d)
-        else:  # the update at this sample already placed the camera
-            state = sim._last_state
-            if state is not None and state.q is q:
-                a["camera_position"][i] = state.camera_pose.translation
-            else:
-                a["camera_position"][i] = sim.robot.camera_pose(q).translation
-        if sim._limits is not None:
-            a["joint_limit_distance"][i] = sim._limits.limit_distance(q)
+        a["q"][i] = q
+        a["dq"][i] = dq
+        a["V"][i] = V
+        a["dissipated"][i] = dissipated
+        a["supply"][i] = supply
+        a["supplied"][i] = supplied
+        a["g_co"][i] = g_co.homogeneous
+        a["g_co_est"][i] = g_bar.homogeneous
+        a["camera_position"][i] = camera_pose.translation
         self.i += 1
+
+    def _derived(self, a: dict) -> dict:
+        """The recorded series that follow from the controller outputs, the poses and q."""
+        sim, lay, head = self.sim, self.layout, self.head[: self.i]
+        robot = sim.robot
+
+        def column(name):
+            start, stop, shape = lay[name]
+            return head[:, start] if shape is None else head[:, start:stop]
+
+        out = {
+            "tau": column("torque"),
+            "e_c": column("control_error"),
+            "e_e": column("estimation_error"),
+            "xi_e": column("velocity_error"),
+            "xnd_dot": column("null_space_velocity"),
+            "xi_n": column("null_space_velocity_error"),
+            "dissipation": column("dissipation"),
+            "manipulability": column("manipulability"),
+            "condition_number": column("condition_number"),
+            "objective": column("objective_value"),
+        }
+        H_co, H_bar = a["g_co"], a["g_co_est"]
+        # g_ee = g_bar^-1 g_co and its error vector [p; vee(R - R^T) / 2].
+        R_bar_T = np.swapaxes(H_bar[:, :3, :3], 1, 2)
+        R_ee = R_bar_T @ H_co[:, :3, :3]
+        p_ee = np.einsum("kij,kj->ki", R_bar_T, H_co[:, :3, 3] - H_bar[:, :3, 3])
+        e_R = 0.5 * np.stack(
+            [R_ee[:, 2, 1] - R_ee[:, 1, 2], R_ee[:, 0, 2] - R_ee[:, 2, 0], R_ee[:, 1, 0] - R_ee[:, 0, 1]], axis=1
+        )
+        out["e_e_true"] = np.concatenate([p_ee, e_R], axis=1)
+        out["features"] = _project_all(sim.camera, H_co, sim.points)
+        out["features_est"] = _project_all(sim.camera, H_bar, sim.points)
+        if sim.obstacles:
+            # Joint origins and the camera (samples, joints + 1, 3); each wall's signed distance.
+            pts = np.zeros((len(a["q"]), robot.model.njoints, 3))
+            for k, q in enumerate(a["q"]):
+                pts[k] = robot.joint_positions(q)
+            d = np.stack([np.min((pts - w.point) @ w.normal, axis=1) for w in sim.obstacles], axis=1)
+            out["obstacle_distance"] = d
+            out["min_obstacle_distance"] = d.min(axis=1)
+        if sim._limits is not None:
+            out["joint_limit_distance"] = sim._limits.limit_distance(a["q"])
+        return out
 
     def result(self, status: str, message: str, wall_time: float) -> Result:
         # A run that filled (almost) the whole buffer keeps it as it is: no second copy.
         full = self.i >= len(self.a["t"]) - 2
         arrays = {k: v[: self.i] if full else v[: self.i].copy() for k, v in self.a.items()}
+        arrays.update(self._derived(arrays))
         sim = self.sim
         meta = {
             "robot": sim.robot.name,
@@ -502,3 +554,10 @@ class _Recorder:
             ],
         }
         return Result(arrays, meta, status, message)
+
+
+def _project_all(camera: PinholeCamera, H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Image features (samples, k, 2) of the object points for each pose H (samples, 4, 4)."""
+    pc = np.einsum("sij,kj->ski", H[:, :3, :3], points) + H[:, None, :3, 3]
+    depth = camera.sign * pc[:, :, 2]
+    return (camera.focal_length / depth)[:, :, None] * pc[:, :, :2]

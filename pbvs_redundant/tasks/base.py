@@ -48,3 +48,12 @@ class SecondaryObjective:
         qp = self.robot.integrate(state.q, eps * dq)
         qm = self.robot.integrate(state.q, -eps * dq)
         return (self.gradient_at(qp) - self.gradient_at(qm)) / (2.0 * eps)
+
+    def compiled_form(self):
+        """(kind, data, q_index, v_index) for the compiled step to evaluate H, h and dh/dt
+        itself, or None to have ``evaluate`` called at every step (the default).
+
+        The data is copied when the controller prepares its constants: after changing the
+        objective's parameters in place, assign the objective to the controller again.
+        """
+        return None

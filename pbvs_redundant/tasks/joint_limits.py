@@ -88,7 +88,18 @@ class JointLimitObjective(SecondaryObjective):
         h_dot[self.v_index] = (-6.0 * (s_hi + s_lo) / self.delta**2) * state.dq[self.v_index]
         return -float(np.sum(s_hi**3 + s_lo**3)), h, h_dot
 
-    def limit_distance(self, q) -> float:
-        """Smallest distance of a limited joint to its limits (negative: violated)."""
-        x = np.asarray(q)[self.q_index]
-        return float(np.min(np.minimum(x - self.lower, self.upper - x)))
+    def compiled_form(self):
+        from ..kernel import OBJECTIVE_JOINT_LIMITS
+
+        data = (self.lower.copy(), self.upper.copy(), self.delta.copy())
+        return OBJECTIVE_JOINT_LIMITS, data, self.q_index.tolist(), self.v_index.tolist()
+
+    def limit_distance(self, q):
+        """Smallest distance of a limited joint to its limits (negative: violated).
+
+        A float for one configuration (nq,), an array (samples,) for a stack (samples, nq).
+        """
+        q = np.asarray(q)
+        x = q[..., self.q_index]
+        d = np.min(np.minimum(x - self.lower, self.upper - x), axis=-1)
+        return float(d) if q.ndim == 1 else d

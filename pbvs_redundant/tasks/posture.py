@@ -39,3 +39,19 @@ class PostureObjective(SecondaryObjective):
     def evaluate(self, state):
         d = pin.difference(self.robot.model, state.q, self.reference)
         return -0.5 * float(d @ d), d, -state.dq
+
+    def compiled_form(self):
+        """q_ref - q is q_ref (-) q only on vector-space joints (not on continuous ones)."""
+        model = self.robot.model
+        if model.nq != model.nv or any(j.shortname() not in _VECTOR_SPACE_JOINTS for j in model.joints[1:]):
+            return None
+        from ..kernel import OBJECTIVE_POSTURE
+
+        return OBJECTIVE_POSTURE, (self.reference.copy(),), (), ()
+
+
+#: Joints whose configuration difference is a plain subtraction.
+_VECTOR_SPACE_JOINTS = frozenset(
+    ["JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
+     "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned", "JointModelTranslation"]
+)
