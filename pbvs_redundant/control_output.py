@@ -104,6 +104,17 @@ class ControlOutput:
         self._layout = layout(n, m)
         self._extended = None
 
+    @classmethod
+    def wrap(cls, packed: np.ndarray, n: int, m: int, lay: dict) -> ControlOutput:
+        """``ControlOutput(packed, n, m)`` with its layout already at hand (the real-time path)."""
+        out = cls.__new__(cls)
+        out.packed = packed
+        out._layout = lay
+        out.n = n
+        out.m = m
+        out._extended = None
+        return out
+
     @staticmethod
     def layout(n: int, m: int) -> dict:
         """name -> (start, stop, shape) of every quantity in ``packed``."""

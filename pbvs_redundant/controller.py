@@ -128,6 +128,7 @@ class PassivityController:
     secondary_gain = _Setting()
     secondary_direction = _Setting()
     condition_limit = _Setting()
+    use_kernel = _Setting()
 
     def __init__(
         self,
@@ -165,6 +166,7 @@ class PassivityController:
         self._svd_start = np.eye(robot.m)
         #: Use the compiled step (kernel.py) when numba is there; False forces the numpy code.
         self.use_kernel = _kernel_wanted()
+        self._plan = None
         self._prepare()
 
     def _prepare(self) -> None:
@@ -199,6 +201,7 @@ class PassivityController:
         kind, data, q_index, v_index = form if form is not None else (OBJECTIVE_GIVEN, (), (), ())
         self._kernel_image = image
         self._kernel_objective = kind
+        self._python_value = objective is not None and not self._active and kind == OBJECTIVE_GIVEN
         w_pc, w_rc = (float(x) for x in gains.control_weight)
         flags = (self.null_space == "dynamic", gains.inertia_shaped, image,
                  self.secondary_direction == "projected", self._active)
@@ -212,6 +215,13 @@ class PassivityController:
         self._given[-1] = np.nan
         self._no_features = np.zeros((0, 2))
         self._out_size = ControlOutput.size(n, robot.m)
+        # What step() needs when the kernel can take the whole step (no Python objective).
+        kernel = _kernel() if self.use_kernel else None
+        self._fast = None
+        if kernel is not None and not (self._active and kind == kernel.OBJECTIVE_GIVEN):
+            lay = ControlOutput.layout(n, robot.m)
+            a, b, shape = lay["basis"]
+            self._fast = (kernel.controller_step, self._plan[0], self._plan[1], self._out_size, lay, slice(a, b), shape)
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
@@ -243,24 +253,36 @@ class PassivityController:
         if self._plan is None:
             self._prepare()
         robot = self.robot
-        kernel = _kernel() if self.use_kernel else None
-        if kernel is None or self._previous_basis is None or (
-            self._active and self._kernel_objective == kernel.OBJECTIVE_GIVEN
-        ):
+        fast = self._fast
+        if fast is None or self._previous_basis is None:
             state = robot.update(q, dq)
             if callable(measurement):
                 measurement = measurement(state.camera_pose)
             return self.compute(state, measurement, object_pose_estimate, commit)
+        kernel_step, plan_f, plan_i, size, lay, basis, basis_shape = fast
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
             measurement = measurement(camera_pose)
+        given = self._given
+        if self._kernel_image:
+            features = measurement
+            if type(features) is not np.ndarray or features.dtype != np.float64 or features.ndim != 2:
+                features = np.asarray(features, dtype=float).reshape(-1, 2)
+        else:
+            features = self._no_features
+            given[:6] = self.estimator.estimation_error(measurement, object_pose_estimate)
+        if self._python_value:  # an idle objective the kernel cannot evaluate: H is still recorded
+            given[-1] = self.objective.value(robot.update(q, dq))
+        packed = np.empty(size)
         M, M_inv, C, g = robot.dynamics_views
-        out = self._run_kernel(kernel, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, object_pose_estimate, None)
-        if out is None:  # a step the numpy code must decide (it raises where it should)
+        if not kernel_step(
+            M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self._svd_start,
+            object_pose_estimate.homogeneous, features, given, plan_f, plan_i, packed,
+        ):  # a step the numpy code must decide (it raises where it should)
             return self.compute(robot.update(q, dq), measurement, object_pose_estimate, commit)
         if commit:
-            self._previous_basis = out._get("basis")
-        return out
+            self._previous_basis = packed[basis].reshape(basis_shape)
+        return ControlOutput.wrap(packed, robot.n, robot.m, lay)
 
     def compute(
         self,

@@ -220,8 +220,16 @@ def _jacobi_svd(J, start):
         for k in range(n):
             acc += A[k, i] * A[k, i]
         sig[i] = math.sqrt(acc)
-    order = np.argsort(-sig)
-    s = sig[order]
+    order = np.empty(m, dtype=np.int64)  # indices by descending singular value (insertion sort)
+    for i in range(m):
+        j = i
+        while j > 0 and sig[order[j - 1]] < sig[i]:
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+    s = np.empty(m)
+    for i in range(m):
+        s[i] = sig[order[i]]
     if not s[m - 1] > 0.0:
         return np.empty((0, 0)), np.empty(0), np.empty((0, 0))
     L = np.empty((m, m))
@@ -291,19 +299,21 @@ def _image_error(features, P_h, minus_skew, lam, sign, H):
     N = np.zeros((6, 7))  # [J_f^T J_f | J_f^T residual]
     row = np.empty(7)
     for i in range(k):
-        pc = np.empty(3)
-        for a in range(3):
-            pc[a] = P_h[i, 0] * H[a, 0] + P_h[i, 1] * H[a, 1] + P_h[i, 2] * H[a, 2] + P_h[i, 3] * H[a, 3]
-        iz = 1.0 / pc[2]
+        p0, p1, p2, p3 = P_h[i, 0], P_h[i, 1], P_h[i, 2], P_h[i, 3]
+        x = p0 * H[0, 0] + p1 * H[0, 1] + p2 * H[0, 2] + p3 * H[0, 3]
+        y = p0 * H[1, 0] + p1 * H[1, 1] + p2 * H[1, 2] + p3 * H[1, 3]
+        z = p0 * H[2, 0] + p1 * H[2, 1] + p2 * H[2, 2] + p3 * H[2, 3]
+        iz = 1.0 / z
         scale = (sign * lam) * iz
-        f_scale = lam / (sign * pc[2])
+        f_scale = lam / (sign * z)
         for j in range(2):
-            u = pc[j] * iz
+            pj = x if j == 0 else y
+            u = pj * iz
             for a in range(3):
                 row[a] = (H[j, a] - u * H[2, a]) * scale
             for a in range(3):
                 row[3 + a] = row[0] * minus_skew[i, 0, a] + row[1] * minus_skew[i, 1, a] + row[2] * minus_skew[i, 2, a]
-            row[6] = features[i, j] - f_scale * pc[j]
+            row[6] = features[i, j] - f_scale * pj
             for a in range(6):
                 ra = row[a]
                 for b in range(7):
@@ -436,17 +446,31 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             Z_dot[i, j] = -Z_dot[i, j]
 
     # J_n and J_e^-1 = [J^#, Z^T] (15).
-    if dynamic:
+    if dynamic and r == 1:  # A = Z M Z^T is a number: J_n = Z M / A
+        J_n = np.empty((1, n))
+        J_n_dot = np.empty((1, n))
+        a = 0.0
+        a_dot = 0.0
+        for j in range(n):
+            zm = 0.0
+            y = 0.0
+            for i in range(n):
+                zm += Z[0, i] * Ms[i, j]
+                y += Z_dot[0, i] * Ms[i, j] + Z[0, i] * (C[i, j] + C[j, i])
+            J_n[0, j] = zm
+            J_n_dot[0, j] = y
+            a += zm * Z[0, j]
+            a_dot += y * Z[0, j] + zm * Z_dot[0, j]
+        for j in range(n):
+            J_n[0, j] /= a
+            J_n_dot[0, j] = (J_n_dot[0, j] - a_dot * J_n[0, j]) / a
+    if dynamic and r != 1:
         ZM = _mm(Z, Ms)
         A = _mmt(ZM, Z)
         M_dot = C + C.T
         Y = _mm(Z_dot, Ms) + _mm(Z, M_dot)
         A_dot = _mmt(Y, Z) + _mmt(ZM, Z_dot)
-        if r == 1:
-            a = A[0, 0]
-            J_n = ZM / a
-            J_n_dot = (Y - A_dot[0, 0] * J_n) / a
-        elif r > 1:
+        if r > 1:
             LA = _cholesky(A)
             if LA.shape[0] == 0:
                 return 0
@@ -454,6 +478,7 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             J_n_dot = _cho_solve(LA, Y - _mm(A_dot, J_n))
         else:
             J_n, J_n_dot = ZM, Y
+    if dynamic:
         MiJt = _mmt(Mi, J)  # (n, m)
         LJ = _cholesky(_mm(J, MiJt))
         if LJ.shape[0] == 0:
@@ -560,40 +585,73 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         h[:] = given[6 : 6 + n]
         h_dot[:] = given[6 + n : 6 + 2 * n]
 
-    # x_ed_dot, its rate and the torque of (23) through (20).
+    # x_ed_dot, its rate and the torque of (23) through (20), written straight into out.
     xed = out[o_xed : o_xed + n]
     xed_dot = out[o_xed_dot : o_xed_dot + n]
-    xed[:m] = _mv(G, e_c)
-    xed_dot[:m] = _mv(G, e_c_dot)
+    for i in range(m):
+        a0 = 0.0
+        a1 = 0.0
+        for j in range(6):
+            a0 += G[i, j] * e_c[j]
+            a1 += G[i, j] * e_c_dot[j]
+        xed[i] = a0
+        xed_dot[i] = a1
     if active and r > 0:
-        if projected:
-            D, D_dot = Z, Z_dot
-        else:
-            D, D_dot = J_n, J_n_dot
-        xed[m:] = k2 * _mv(D, h)
-        xed_dot[m:] = k2 * (_mv(D_dot, h) + _mv(D, h_dot))
+        D, D_dot = (Z, Z_dot) if projected else (J_n, J_n_dot)
+        for i in range(r):
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(n):
+                a0 += D[i, j] * h[j]
+                a1 += D_dot[i, j] * h[j] + D[i, j] * h_dot[j]
+            xed[m + i] = k2 * a0
+            xed_dot[m + i] = k2 * a1
     else:
-        xed[m:] = 0.0
-        xed_dot[m:] = 0.0
+        for i in range(m, n):
+            xed[i] = 0.0
+            xed_dot[i] = 0.0
     qd_dot = out[o_qd : o_qd + n]
-    qd_dot[:] = _mv(J_e_inv, xed)
-    qd_ddot = _mv(J_e_inv, xed_dot) + _mv(J_e_inv_dot, xed)
     xi = out[o_xi : o_xi + n]
-    xi[:] = _mv(J_e, dq) - xed
     dq_err = out[o_dqe : o_dqe + n]
-    dq_err[:] = dq - qd_dot
-    M_dq_err = _mv(Ms, dq_err)
+    qd_ddot = np.empty(n)
+    for i in range(n):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = -xed[i]
+        for j in range(n):
+            a0 += J_e_inv[i, j] * xed[j]
+            a1 += J_e_inv[i, j] * xed_dot[j] + J_e_inv_dot[i, j] * xed[j]
+            a2 += J_e[i, j] * dq[j]
+        qd_dot[i] = a0
+        qd_ddot[i] = a1
+        xi[i] = a2
+    for i in range(n):
+        dq_err[i] = dq[i] - qd_dot[i]
+    M_dq_err = np.empty(n)
     tau = out[o_tau : o_tau + n]
-    tau[:] = _mv(Ms, qd_ddot) + _mv(C, qd_dot) + g - _mtv(J6, nu_c)
+    for i in range(n):
+        a0 = 0.0
+        a1 = g[i]
+        for j in range(n):
+            a0 += Ms[i, j] * dq_err[j]
+            a1 += Ms[i, j] * qd_ddot[j] + C[i, j] * qd_dot[j]
+        for j in range(6):
+            a1 -= J6[j, i] * nu_c[j]
+        M_dq_err[i] = a0
+        tau[i] = a1
+    diss = 0.0
     if shaped:
         k_xi = K_xi[0]
         for i in range(n):
             tau[i] -= k_xi * M_dq_err[i]
-        diss = k_xi * np.dot(dq_err, M_dq_err)
+            diss += dq_err[i] * M_dq_err[i]
+        diss *= k_xi
     else:
-        Kx = K_xi * xi
-        tau -= _mtv(J_e, Kx)
-        diss = np.dot(xi, Kx)
+        for j in range(n):
+            kx = K_xi[j] * xi[j]
+            diss += xi[j] * kx
+            for i in range(n):
+                tau[i] -= J_e[j, i] * kx
     for i in range(m):
         nc = nu_c[axes[i]]
         diss += nc * (K_c_task[i] * nc)

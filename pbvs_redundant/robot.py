@@ -139,6 +139,10 @@ class Robot:
         #: views, read once here because each attribute read builds a new array object (~0.7 us).
         self.dynamics_views = (self.data.M, self.data.Minv, self.data.C, self.data.g)
         self._pass_arguments = (None, None)
+        #: Every joint's configuration is a vector: q (+) v = q + v and q1 (-) q0 = q1 - q0.
+        self.vector_space = model.nq == model.nv and all(
+            j.shortname() in _VECTOR_SPACE_JOINTS for j in model.joints[1:]
+        )
         self._scratch = model.createData()
         self._plant = model.createData()
         # 1 above the diagonal, 1/2 on it, 0 below: M = H * M_upper + (H * M_upper)^T.
@@ -402,6 +406,13 @@ class Robot:
             f"Robot({self.name!r}, n={self.n}, m={self.m}, r={self.r}, "
             f"camera_frame={self.camera_frame!r}, task_axes={list(self.task_axes)})"
         )
+
+
+#: Joints whose configuration space is a vector space (integrate is +, difference is -).
+_VECTOR_SPACE_JOINTS = frozenset(
+    ["JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
+     "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned", "JointModelTranslation"]
+)
 
 
 def _crba_fills_both_triangles(model: pin.Model) -> bool:

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from . import compiled_loop
 from .camera import PinholeCamera
 from .controller import ControlOutput, PassivityController
 from .estimator import ExactEstimator
@@ -161,9 +162,11 @@ class Simulation:
         self._zero_torque = np.zeros(robot.nv)
         self._target_key, self._target_memo = None, {}
         self._g_wo = self._g_co = self._camera_pose = None
+        self._fast_plant = None  # set at the start of each run (the controller's use_kernel may change)
+        #: Integrate with the compiled loop where it applies (compiled_loop.py); False: the Python loop.
+        self.compiled_loop = True
 
-    @property
-    def _fast_plant(self):
+    def _compiled_plant(self):
         """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
         if self.plant is not self.robot or not getattr(self.controller, "use_kernel", False):
             return None
@@ -224,8 +227,10 @@ class Simulation:
         memo = self._target_memo
         hit = memo.get(t)
         if hit is None:
-            g_wo = self.motion.pose(t, self.world_object_pose)
-            V_wo = None if self._static else self.motion.body_velocity(t, self.world_object_pose)
+            if self._static:
+                g_wo, V_wo = self.motion.pose(t, self.world_object_pose), None
+            else:
+                g_wo, V_wo = self.motion.pose_and_velocity(t, self.world_object_pose)
             if len(memo) >= 4:
                 del memo[next(iter(memo))]
             hit = memo[t] = (g_wo, V_wo)
@@ -295,12 +300,15 @@ class Simulation:
         if self.mode == "sampled":
             return run_sampled(self, progress)
         self.controller.reset()
+        self._fast_plant = self._compiled_plant()
         rec = _Recorder(self, self.steps // self.record_every + 2)
+        bar = _progress_bar(progress, self.steps)
+        if self.compiled_loop and compiled_loop.applicable(self):
+            return compiled_loop.run_compiled(self, rec, bar)
         h = self.dt
         model = self.robot.model
         q, dq, g = self.q0.copy(), self.dq0.copy(), pin.SE3(self.estimate_pose)
         dissipated = supplied = supplied_abs = 0.0
-        bar = _progress_bar(progress, self.steps)
         start = time.perf_counter()
         V0 = None
         status, message, error = "complete", "", None
@@ -314,13 +322,7 @@ class Simulation:
                 if V0 is None:
                     V0 = V
                 if o1.condition_number > self.condition_warning and not rec.warnings:
-                    note = (
-                        f"near a singularity at t = {t:.4f} s: cond(J_b) = {o1.condition_number:.3g} "
-                        f"(warning above {self.condition_warning:g}, stop above "
-                        f"{self.controller.condition_limit:g})"
-                    )
-                    rec.warnings.append(note)
-                    warnings.warn(note, SingularityWarning, stacklevel=2)
+                    self._warn_singularity(rec, t, o1.condition_number)
                 if step % self.record_every == 0 or step == self.steps:
                     rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self._camera_pose)
                 self._check(t, dq, V, V0, supplied_abs, o1)
@@ -383,6 +385,14 @@ class Simulation:
         result = rec.result(status, message, wall)
         return finish(result, status, message, error)
 
+    def _warn_singularity(self, rec, t: float, condition_number: float) -> None:
+        note = (
+            f"near a singularity at t = {t:.4f} s: cond(J_b) = {condition_number:.3g} "
+            f"(warning above {self.condition_warning:g}, stop above {self.controller.condition_limit:g})"
+        )
+        rec.warnings.append(note)
+        warnings.warn(note, SingularityWarning, stacklevel=4)
+
     def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
         if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):
             raise DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
@@ -436,13 +446,26 @@ def _progress_bar(progress, steps):
     return report
 
 
-class _Recorder:
-    """Preallocated arrays for the samples of one run.
+#: The per-sample columns of the recorder, in row order (the compiled loop writes rows too).
+def record_columns(nq: int, nv: int, head: int) -> dict[str, tuple[int, int, tuple[int, ...]]]:
+    """name -> (start, stop, shape of one sample) in a recorder row."""
+    items = [("t", ()), ("q", (nq,)), ("dq", (nv,)), ("V", ()), ("dissipated", ()), ("supply", ()),
+             ("supplied", ()), ("g_co", (4, 4)), ("g_co_est", (4, 4)), ("camera_position", (3,)), ("head", (head,))]
+    out, o = {}, 0
+    for name, shape in items:
+        size = int(np.prod(shape)) if shape else 1
+        out[name] = (o, o + size, shape)
+        o += size
+    return out
 
-    A sample costs a few row copies: the head of the controller's packed output (every
-    vector and scalar) goes in one; what derives from the recorded poses and q (image
-    features, the true e_e, obstacle and joint-limit distances) is computed for all samples
-    at once in ``result``.
+
+class _Recorder:
+    """Preallocated rows for the samples of one run.
+
+    A sample is one row: t, q, dq, the energy terms, g_co, g_bar_co, the camera position and
+    the head of the controller's packed output (every vector and scalar, in one copy). What
+    derives from those (image features, the true e_e, obstacle and joint-limit distances) is
+    computed for all samples at once in ``result``.
     """
 
     def __init__(self, sim: Simulation, capacity: int):
@@ -450,23 +473,17 @@ class _Recorder:
         r = sim.robot
         self.sim = sim
         self.i = 0
-        z = np.zeros
-        lay = ControlOutput.layout(r.n, r.m)
-        self.layout = lay
-        self.head = z((capacity, lay["head"][1]))
+        self.layout = ControlOutput.layout(r.n, r.m)
+        self._width = self.layout["head"][1]
+        self.columns = record_columns(r.nq, r.nv, self._width)
+        self.rows = np.zeros((capacity, self.columns["head"][1]))
+        #: Column views by name (a sample of q is a["q"][i]).
         self.a = {
-            "t": z(capacity),
-            "q": z((capacity, r.nq)),
-            "dq": z((capacity, r.nv)),
-            "V": z(capacity),
-            "dissipated": z(capacity),
-            "supply": z(capacity),
-            "supplied": z(capacity),
-            "g_co": z((capacity, 4, 4)),
-            "g_co_est": z((capacity, 4, 4)),
-            "camera_position": z((capacity, 3)),
+            name: self.rows[:, a] if not shape else self.rows[:, a:b].reshape((capacity, *shape))
+            for name, (a, b, shape) in self.columns.items()
+            if name != "head"
         }
-        self._width = lay["head"][1]
+        self.head = self.rows[:, self.columns["head"][0] : self.columns["head"][1]]
 
     def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, camera_pose):
         a, i = self.a, self.i
@@ -490,7 +507,7 @@ class _Recorder:
 
         def column(name):
             start, stop, shape = lay[name]
-            return head[:, start] if shape is None else head[:, start:stop]
+            return head[:, start].copy() if shape is None else head[:, start:stop].copy()
 
         out = {
             "tau": column("torque"),
@@ -528,10 +545,9 @@ class _Recorder:
         return out
 
     def result(self, status: str, message: str, wall_time: float) -> Result:
-        # A run that filled (almost) the whole buffer keeps it as it is: no second copy.
-        full = self.i >= len(self.a["t"]) - 2
-        arrays = {k: v[: self.i] if full else v[: self.i].copy() for k, v in self.a.items()}
+        arrays = {k: np.ascontiguousarray(v[: self.i]) for k, v in self.a.items()}
         arrays.update(self._derived(arrays))
+        self.rows = self.head = self.a = None  # the run's rows are copied out: free them
         sim = self.sim
         meta = {
             "robot": sim.robot.name,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -51,6 +52,51 @@ class Motion:
         a, b = self.pose(max(t - h, 0.0), initial), self.pose(t + h, initial)
         return pin.log6(a.inverse() * b).vector / (t + h - max(t - h, 0.0))
 
+    def pose_and_velocity(self, t: float, initial: pin.SE3) -> tuple[pin.SE3, np.ndarray]:
+        """(pose(t), body_velocity(t)) together; subclasses share the work between the two."""
+        return self.pose(t, initial), self.body_velocity(t, initial)
+
+    def poses_and_velocities(self, times: np.ndarray, initial: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """Homogeneous poses (T, 4, 4) and body velocities (T, 6) at many times, as ``pose_and_velocity``."""
+        H = np.empty((len(times), 4, 4))
+        V = np.empty((len(times), 6))
+        for i, t in enumerate(np.asarray(times, dtype=float).tolist()):
+            g, V[i] = self.pose_and_velocity(t, initial)
+            H[i] = g.homogeneous
+        return H, V
+
+
+class _InitialPose:
+    """The rotation and translation of a motion's initial pose, kept while the pose is the same object."""
+
+    __slots__ = ("pose", "R", "p", "RT")
+
+    def __init__(self, pose: pin.SE3):
+        self.pose = pose
+        self.R = pose.rotation.copy()
+        self.p = pose.translation.copy()
+        self.RT = self.R.T.copy()
+
+
+def _rotations(omega: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """exp3(omega tau) (T, 3, 3) for a constant angular velocity omega (3,), by Rodrigues."""
+    rate = float(np.linalg.norm(omega))
+    out = np.broadcast_to(np.eye(3), (len(tau), 3, 3)).copy()
+    if rate == 0.0:
+        return out
+    u = omega / rate
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    theta = rate * tau
+    out += np.sin(theta)[:, None, None] * K + (1.0 - np.cos(theta))[:, None, None] * (K @ K)
+    return out
+
+
+def _initial(motion, initial: pin.SE3) -> _InitialPose:
+    cached = motion.__dict__.get("_initial_cache")
+    if cached is None or cached.pose is not initial:
+        cached = motion.__dict__["_initial_cache"] = _InitialPose(initial)
+    return cached
+
 
 class StaticMotion(Motion):
     """The target stays where it starts."""
@@ -60,6 +106,12 @@ class StaticMotion(Motion):
 
     def body_velocity(self, t, initial):
         return np.zeros(6)
+
+    def pose_and_velocity(self, t, initial):
+        return initial, np.zeros(6)
+
+    def poses_and_velocities(self, times, initial):
+        return np.broadcast_to(initial.homogeneous, (len(times), 4, 4)).copy(), np.zeros((len(times), 6))
 
 
 class LineMotion(Motion):
@@ -88,6 +140,33 @@ class LineMotion(Motion):
             return np.zeros(6)
         R = self.pose(t, initial).rotation
         return np.concatenate([R.T @ self.velocity, R.T @ self.angular_velocity])
+
+    def pose_and_velocity(self, t, initial):
+        """Both at once; without rotation the body velocity is a constant R0^T v."""
+        tau = min(t, self.duration)
+        init = _initial(self, initial)
+        if self.angular_velocity.any():
+            return self.pose(t, initial), self.body_velocity(t, initial)
+        pose = pin.SE3(init.R, init.p + self.velocity * tau)
+        V = np.zeros(6)
+        if t < self.duration:
+            V[:3] = init.RT @ self.velocity
+        return pose, V
+
+    def poses_and_velocities(self, times, initial):
+        init = _initial(self, initial)
+        t = np.asarray(times, dtype=float)
+        tau = np.minimum(t, self.duration)
+        R = _rotations(self.angular_velocity, tau) @ init.R
+        H = np.zeros((len(t), 4, 4))
+        H[:, :3, :3] = R
+        H[:, :3, 3] = init.p + tau[:, None] * self.velocity
+        H[:, 3, 3] = 1.0
+        V = np.zeros((len(t), 6))
+        V[:, :3] = self.velocity @ R  # R^T v per row
+        V[:, 3:] = self.angular_velocity @ R
+        V[t >= self.duration] = 0.0
+        return H, V
 
 
 class CircleMotion(Motion):
@@ -136,6 +215,40 @@ class CircleMotion(Motion):
         v = self.radius * self.angular_rate * (-np.sin(phase) * self.a + np.cos(phase) * self.b)
         R = self.pose(t, initial).rotation
         return np.concatenate([R.T @ v, R.T @ self.spin])
+
+    def pose_and_velocity(self, t, initial):
+        """Both at once, in plain floats; with spin, as ``pose`` and ``body_velocity``."""
+        if self.spin.any():
+            return self.pose(t, initial), self.body_velocity(t, initial)
+        init = _initial(self, initial)
+        tau = min(t, self.duration)
+        phase = self.angular_rate * tau
+        c, s = math.cos(phase), math.sin(phase)
+        pose = pin.SE3(init.R, init.p + self.radius * ((c - 1.0) * self.a + s * self.b))
+        V = np.zeros(6)
+        if t < self.duration:
+            k = self.radius * self.angular_rate
+            V[:3] = init.RT @ ((-k * s) * self.a + (k * c) * self.b)
+        return pose, V
+
+    def poses_and_velocities(self, times, initial):
+        init = _initial(self, initial)
+        t = np.asarray(times, dtype=float)
+        tau = np.minimum(t, self.duration)
+        phase = self.angular_rate * tau
+        c, s = np.cos(phase)[:, None], np.sin(phase)[:, None]
+        R = _rotations(self.spin, tau) @ init.R
+        H = np.zeros((len(t), 4, 4))
+        H[:, :3, :3] = R
+        H[:, :3, 3] = init.p + self.radius * ((c - 1.0) * self.a + s * self.b)
+        H[:, 3, 3] = 1.0
+        k = self.radius * self.angular_rate
+        v = (-k * s) * self.a + (k * c) * self.b
+        V = np.zeros((len(t), 6))
+        V[:, :3] = np.einsum("ti,tij->tj", v, R)  # R^T v per row
+        V[:, 3:] = self.spin @ R
+        V[t >= self.duration] = 0.0
+        return H, V
 
 
 class CallableMotion(Motion):

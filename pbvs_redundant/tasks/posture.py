@@ -42,16 +42,9 @@ class PostureObjective(SecondaryObjective):
 
     def compiled_form(self):
         """q_ref - q is q_ref (-) q only on vector-space joints (not on continuous ones)."""
-        model = self.robot.model
-        if model.nq != model.nv or any(j.shortname() not in _VECTOR_SPACE_JOINTS for j in model.joints[1:]):
+        if not self.robot.vector_space:
             return None
         from ..kernel import OBJECTIVE_POSTURE
 
         return OBJECTIVE_POSTURE, (self.reference.copy(),), (), ()
 
-
-#: Joints whose configuration difference is a plain subtraction.
-_VECTOR_SPACE_JOINTS = frozenset(
-    ["JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
-     "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned", "JointModelTranslation"]
-)

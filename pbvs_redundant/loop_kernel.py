@@ -1,0 +1,355 @@
+"""The continuous-mode closed loop compiled: one call per RK4 stage, after the Pinocchio pass.
+
+``Simulation.run`` uses it (through ``compiled_loop.run_compiled``) when the controller's
+step is compiled end to end and the plant is the controller's own model on vector-space
+joints. A stage then costs the robot's Pinocchio pass and one call of ``stage``, which:
+measures the target from the camera (image features or the true g_co), runs the controller
+step of ``kernel._step``, the plant M^-1 (tau + tau_d - C dq - N), the storage and supply
+terms of (27), and advances the RK4 / RKMK4 scheme of ``Simulation.run`` (same stages, same
+order of operations, exp and dexp^-1 of SE(3) in closed form and by series). A stage the
+controller kernel declines is evaluated by ``Simulation._evaluate`` in Python and handed to
+``absorb``, the bookkeeping half. tests/test_compiled_loop.py checks both loops agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _I_M, _jit, _step
+
+__all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
+
+#: What a stage returns.
+OK, DECLINED, LAST, BAD_VALUE, TOO_FAST, RUNAWAY, NON_FINITE = range(7)
+CODES = {"ok": OK, "declined": DECLINED, "last": LAST, "bad_value": BAD_VALUE, "too_fast": TOO_FAST,
+         "runaway": RUNAWAY, "non_finite": NON_FINITE}
+
+#: Float settings of a run (sim_f).
+SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy", "static", "disturbance")
+_H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST = range(8)
+#: Integer settings and counters of a run (sim_i); the recorder offsets follow them.
+SIM_I = ("n", "steps", "record_every", "record_index", "row0", "head", "o_t", "o_q", "o_dq", "o_V",
+         "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head")
+(_N, _STEPS, _EVERY, _REC, _ROW0, _HEADW, _O_T, _O_Q, _O_DQ, _O_V, _O_DIS, _O_SUP, _O_SUPD, _O_GCO,
+ _O_GEST, _O_CAM, _O_HEAD) = range(17)
+
+
+@_jit
+def _offsets(n):
+    """Offsets in the work array: state, stage inputs, stage results, running sums."""
+    q = 0
+    dq = q + n
+    H = dq + n
+    qs = H + 16
+    dqs = qs + n
+    Hs = dqs + n
+    a = Hs + 16  # a_1..a_4 (4 n)
+    v = a + 4 * n  # dq_1..dq_4 (4 n)
+    K = v + 4 * n  # K_1..K_4 (24)
+    theta = K + 24  # the stage increment of the last RKMK stage (6)
+    sc = theta + 6  # diss_1..4, supply_1..4, dissipated, supplied, supplied_abs, V0, V, speed
+    size = sc + 14
+    return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, size
+
+
+def work_layout(n: int) -> dict[str, int]:
+    """name -> offset in the work array for n joints (``size``: its length)."""
+    names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "size")
+    return dict(zip(names, (int(x) for x in _offsets(n))))
+
+
+#: Scalars after work["scalars"]: the per-stage terms and the running sums.
+SCALARS = {"dissipated": 8, "supplied": 9, "supplied_abs": 10, "V0": 11, "V": 12, "speed": 13}
+
+
+@_jit
+def _exp6(xi, H):
+    """H = exp(xi^) (4, 4) for xi = [v; w], in closed form (Taylor series at small angles)."""
+    vx, vy, vz, wx, wy, wz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    t2 = wx * wx + wy * wy + wz * wz
+    t = math.sqrt(t2)
+    if t < 1e-4:
+        a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0)
+        b = 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0))
+        c = (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0)) / 6.0
+    else:
+        st, ct = math.sin(t), math.cos(t)
+        a = st / t
+        b = (1.0 - ct) / t2
+        c = (t - st) / (t2 * t)
+    # R = I + a w^ + b w^ w^;  p = (I + b w^ + c w^ w^) v.
+    H[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    H[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    H[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+    H[0, 1] = -a * wz + b * wx * wy
+    H[1, 0] = a * wz + b * wx * wy
+    H[0, 2] = a * wy + b * wx * wz
+    H[2, 0] = -a * wy + b * wx * wz
+    H[1, 2] = -a * wx + b * wy * wz
+    H[2, 1] = a * wx + b * wy * wz
+    cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx
+    ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+    H[0, 3] = vx + b * cx + c * ccx
+    H[1, 3] = vy + b * cy + c * ccy
+    H[2, 3] = vz + b * cz + c * ccz
+    H[3, 0] = 0.0
+    H[3, 1] = 0.0
+    H[3, 2] = 0.0
+    H[3, 3] = 1.0
+
+
+#: B_k / k! for the Bernoulli numbers B_0..B_8: dexp^-1 = sum_k B_k / k! (-ad)^k (odd k > 1 vanish).
+_DEXPINV = (1.0, -0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0)
+
+
+@_jit
+def _dexp_inv(theta, x, out):
+    """out = Jlog6(exp(theta^)) x, the inverse right Jacobian of SE(3) applied to x (6,).
+
+    The Bernoulli series to order 8: its error is ~|theta|^10 / 5e8, below rounding for the
+    stage increments h K of a simulation (|theta| << 1).
+    """
+    v0, v1, v2, w0, w1, w2 = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
+    y = x.copy()
+    for i in range(6):
+        out[i] = x[i]
+    for k in range(1, 9):
+        # y <- -ad_theta y = -[w x y_v + v x y_w; w x y_w]
+        a0 = -(w1 * y[2] - w2 * y[1] + v1 * y[5] - v2 * y[4])
+        a1 = -(w2 * y[0] - w0 * y[2] + v2 * y[3] - v0 * y[5])
+        a2 = -(w0 * y[1] - w1 * y[0] + v0 * y[4] - v1 * y[3])
+        b0 = -(w1 * y[5] - w2 * y[4])
+        b1 = -(w2 * y[3] - w0 * y[5])
+        b2 = -(w0 * y[4] - w1 * y[3])
+        y[0], y[1], y[2], y[3], y[4], y[5] = a0, a1, a2, b0, b1, b2
+        c = _DEXPINV[k]
+        if c != 0.0:
+            for i in range(6):
+                out[i] += c * y[i]
+
+
+@_jit
+def _rigid_inverse_times(A, B):
+    """A^-1 B for rigid 4x4 transforms A, B."""
+    out = np.zeros((4, 4))
+    for i in range(3):
+        for j in range(4):
+            acc = 0.0
+            for k in range(3):
+                acc += A[k, i] * B[k, j]
+            out[i, j] = acc
+        out[i, 3] -= A[0, i] * A[0, 3] + A[1, i] * A[1, 3] + A[2, i] * A[2, 3]
+    out[3, 3] = 1.0
+    return out
+
+
+@_jit
+def _times(A, B, out):
+    """out = A B for 4x4 transforms."""
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += A[i, k] * B[k, j]
+            out[i, j] = acc
+
+
+@_jit
+def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, Zp, svd_start, given, plan_f, plan_i,
+          sim_f, sim_i, packed, work, rows):
+    """Evaluate RK4 stage ``which`` (0-3) of step ``step`` and advance the scheme; a code.
+
+    ``table`` rows hold the target at the stage times (2 per step: k h and (k + 1/2) h,
+    from row sim_i[row0]): H_wo (16), V_wo (6), tau_d (n). The stage's (q, dq, g_bar) are
+    read from the work array, where ``absorb`` left them.
+    """
+    n = sim_i[_N]
+    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, size = _offsets(n)
+    row = 2 * step + (0 if which == 0 else (2 if which == 3 else 1)) - sim_i[_ROW0]
+    H_wo = table[row, 0:16].reshape((4, 4))
+    V_wo = table[row, 16:22]
+    tau_d = table[row, 22 : 22 + n]
+    H_co = _rigid_inverse_times(H_wc, H_wo)
+    H_s = work[o_Hs : o_Hs + 16].reshape((4, 4))
+    q_s = work[o_qs : o_qs + n]
+    dq_s = work[o_dqs : o_dqs + n]
+    image = plan_i[_I_IMAGE] != 0
+    H_ee = _rigid_inverse_times(H_s, H_co)
+    if image:  # the features the camera sees, as ImageEstimator.measure
+        k = plan_i[_I_K]
+        m = plan_i[_I_M]
+        o = _F_HEAD + 16 + 36 + 6 * m + 18 + m + n  # P_h in the float plan (kernel.pack_plan)
+        P_h = plan_f[o : o + 4 * k].reshape((k, 4))
+        lam, sign = plan_f[_F_LAMBDA], plan_f[_F_SIGN]
+        features = np.empty((k, 2))
+        for i in range(k):
+            x = P_h[i, 0] * H_co[0, 0] + P_h[i, 1] * H_co[0, 1] + P_h[i, 2] * H_co[0, 2] + P_h[i, 3] * H_co[0, 3]
+            y = P_h[i, 0] * H_co[1, 0] + P_h[i, 1] * H_co[1, 1] + P_h[i, 2] * H_co[1, 2] + P_h[i, 3] * H_co[1, 3]
+            z = P_h[i, 0] * H_co[2, 0] + P_h[i, 1] * H_co[2, 1] + P_h[i, 2] * H_co[2, 2] + P_h[i, 3] * H_co[2, 3]
+            f = lam / (sign * z)
+            features[i, 0] = f * x
+            features[i, 1] = f * y
+    else:  # the exact estimator: e_e = e(g_bar^-1 g_co)
+        features = np.zeros((0, 2))
+        given[0], given[1], given[2] = H_ee[0, 3], H_ee[1, 3], H_ee[2, 3]
+        given[3] = 0.5 * H_ee[2, 1] - 0.5 * H_ee[1, 2]
+        given[4] = 0.5 * H_ee[0, 2] - 0.5 * H_ee[2, 0]
+        given[5] = 0.5 * H_ee[1, 0] - 0.5 * H_ee[0, 1]
+    if not _step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i, packed):
+        return DECLINED
+    m = plan_i[_I_M]
+    r = n - m
+    if which == 0:  # commit the basis, as the controller does at a recorded step
+        o_z = 6 * n + 24 + 6 + m + 4 * n * n
+        for i in range(r):
+            for j in range(n):
+                Zp[i, j] = packed[o_z + i * n + j]
+    # The plant: M^-1 (tau + tau_d - C dq - N), and the supply of the disturbance.
+    disturbed = sim_f[_DIST] != 0.0
+    b = np.empty(n)
+    supply = 0.0
+    for i in range(n):
+        acc = packed[i] - g[i]
+        if disturbed:
+            acc += tau_d[i]
+            supply += packed[5 * n + 24 + i] * tau_d[i]  # joint_velocity_error . tau_d
+        for j in range(n):
+            acc -= C[i, j] * dq_s[j]
+        b[i] = acc
+    ddq = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (M_inv[i, j] if i <= j else M_inv[j, i]) * b[j]
+        ddq[i] = acc
+    w_pe, w_re = sim_f[_W_PE], sim_f[_W_RE]
+    if sim_f[_STATIC] == 0.0:  # e_e^T W_e Ad(R_ee) V_wo, as PassivityController.estimation_supply
+        lin = 0.0
+        for i in range(3):
+            lin += H_ee[i, 3] * (H_ee[i, 0] * V_wo[0] + H_ee[i, 1] * V_wo[1] + H_ee[i, 2] * V_wo[2])
+        ang = 0.5 * ((H_ee[2, 1] - H_ee[1, 2]) * V_wo[3] + (H_ee[0, 2] - H_ee[2, 0]) * V_wo[4]
+                     + (H_ee[1, 0] - H_ee[0, 1]) * V_wo[5])
+        supply += w_pe * lin + w_re * ang
+    V = math.nan
+    if which == 0:
+        o_sc2 = 6 * n + 24
+        pp = H_ee[0, 3] * H_ee[0, 3] + H_ee[1, 3] * H_ee[1, 3] + H_ee[2, 3] * H_ee[2, 3]
+        storage = 0.5 * w_pe * pp + w_re * (0.5 * (3.0 - (H_ee[0, 0] + H_ee[1, 1] + H_ee[2, 2])))
+        V = packed[o_sc2 + 1] + packed[o_sc2 + 2] + storage
+    return absorb(which, step, ddq, packed, V, supply, H_co, H_wc, sim_f, sim_i, work, rows)
+
+
+@_jit
+def absorb(which, step, ddq, packed, V, supply, H_co, H_wc, sim_f, sim_i, work, rows):
+    """The bookkeeping of stage ``which``: record and checks at stage 0, the RK4 / RKMK4 update,
+    and the next stage's (q, dq, g_bar) in the work array. A code (OK, LAST or a stop)."""
+    n = sim_i[_N]
+    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, size = _offsets(n)
+    h = sim_f[_H]
+    q = work[o_q : o_q + n]
+    dq = work[o_dq : o_dq + n]
+    H = work[o_H : o_H + 16].reshape((4, 4))
+    qs = work[o_qs : o_qs + n]
+    dqs = work[o_dqs : o_dqs + n]
+    Hs = work[o_Hs : o_Hs + 16].reshape((4, 4))
+    K = work[o_K : o_K + 24].reshape((4, 6))
+    A = work[o_a : o_a + 4 * n].reshape((4, n))
+    Vs = work[o_v : o_v + 4 * n].reshape((4, n))
+    theta = work[o_th : o_th + 6]
+    sc = work[o_sc : o_sc + 14]
+    V_bar = packed[n + 6 : n + 12]
+    o_scal = 6 * n + 24
+    sc[which] = packed[o_scal]  # dissipation
+    sc[4 + which] = supply
+    for i in range(n):
+        A[which, i] = ddq[i]
+        Vs[which, i] = dqs[i]
+    if which == 0:
+        for i in range(6):
+            K[0, i] = V_bar[i]
+    else:
+        _dexp_inv(theta, V_bar, K[which])
+    E = np.empty((4, 4))
+    if which == 0:
+        if step == 0:
+            sc[11] = V
+        sc[12] = V
+        every = sim_i[_EVERY]
+        if step % every == 0 or step == sim_i[_STEPS]:
+            i = sim_i[_REC]
+            row = rows[i]
+            row[sim_i[_O_T]] = step * h
+            for j in range(n):
+                row[sim_i[_O_Q] + j] = q[j]
+                row[sim_i[_O_DQ] + j] = dq[j]
+            row[sim_i[_O_V]] = V
+            row[sim_i[_O_DIS]] = sc[8]
+            row[sim_i[_O_SUP]] = supply
+            row[sim_i[_O_SUPD]] = sc[9]
+            for a in range(4):
+                for b in range(4):
+                    row[sim_i[_O_GCO] + 4 * a + b] = H_co[a, b]
+                    row[sim_i[_O_GEST] + 4 * a + b] = H[a, b]
+            for a in range(3):
+                row[sim_i[_O_CAM] + a] = H_wc[a, 3]
+            o = sim_i[_O_HEAD]
+            for j in range(sim_i[_HEADW]):
+                row[o + j] = packed[j]
+            sim_i[_REC] = i + 1
+        # The checks of Simulation._check.
+        finite = math.isfinite(V)
+        for i in range(n):
+            finite = finite and math.isfinite(packed[i])
+        if not finite:
+            return BAD_VALUE
+        speed = 0.0
+        for i in range(n):
+            speed = max(speed, abs(dq[i]))
+        sc[13] = speed
+        if speed > sim_f[_VLIM]:
+            return TOO_FAST
+        if sim_f[_CHECK_E] != 0.0 and V > sim_f[_EFAC] * (sc[11] + sc[10]) + 1e-9:
+            return RUNAWAY
+        if step == sim_i[_STEPS]:
+            return LAST
+    if which < 3:  # the next stage: q (+) c dq_i, dq + c a_i, g_bar exp(c K_i)
+        c = h if which == 2 else 0.5 * h
+        for i in range(n):  # dqs still holds this stage's dq_i (dq_1 = dq)
+            qs[i] = q[i] + c * dqs[i]
+            dqs[i] = dq[i] + c * A[which, i]
+        for i in range(6):
+            theta[i] = c * K[which, i]
+        _exp6(theta, E)
+        _times(H, E, Hs)
+        return OK
+    # The step: RK4 on (q, dq), RKMK4 on g_bar, and the energy integrals.
+    h6 = h / 6.0
+    for i in range(n):
+        q[i] = q[i] + h6 * (Vs[0, i] + 2.0 * Vs[1, i] + 2.0 * Vs[2, i] + Vs[3, i])
+        dq[i] = dq[i] + h6 * (A[0, i] + 2.0 * A[1, i] + 2.0 * A[2, i] + A[3, i])
+    xi = np.empty(6)
+    for i in range(6):
+        xi[i] = h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+    _exp6(xi, E)
+    Hn = np.empty((4, 4))
+    _times(H, E, Hn)
+    total = 0.0
+    for a in range(4):
+        for b in range(4):
+            H[a, b] = Hn[a, b]
+            total += Hn[a, b]
+    sc[8] += h6 * (sc[0] + 2.0 * sc[1] + 2.0 * sc[2] + sc[3])
+    sc[9] += h6 * (sc[4] + 2.0 * sc[5] + 2.0 * sc[6] + sc[7])
+    sc[10] += h6 * (abs(sc[4]) + 2.0 * abs(sc[5]) + 2.0 * abs(sc[6]) + abs(sc[7]))
+    for i in range(n):
+        total += q[i] + dq[i]
+        qs[i] = q[i]
+        dqs[i] = dq[i]
+    for a in range(4):
+        for b in range(4):
+            Hs[a, b] = H[a, b]
+    if not math.isfinite(total):
+        return NON_FINITE
+    return OK
