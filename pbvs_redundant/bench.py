@@ -6,12 +6,13 @@ Run ``python -m pbvs_redundant.bench [--quick] [--out DIR]``. It writes ``result
 What is measured (issue 5):
 
 * **step**: one full controller step from (q, dq, image features, estimator state g_bar)
-  to (tau, u_e): ``Robot.update`` (kinematics, dynamics) and ``PassivityController.compute``
-  (extended task space and its rate, the image-based estimate from 4 points, the secondary
-  objective, the torque of (23)). The null-space basis is committed, as in a real loop.
-* **floor**: the Pinocchio calls that ``Robot.update`` makes (crba, generalized gravity,
-  M^-1, the Coriolis pass with its joint Jacobians and rates, the two frame Jacobians, the
-  frame placement and the reads of M, M^-1, C, N), alone, timed in the same run.
+  to (tau, u_e): ``PassivityController.step``, i.e. the Pinocchio pass (kinematics,
+  dynamics) and the law (extended task space and its rate, the image-based estimate from 4
+  points, the secondary objective, the torque of (23)). The null-space basis is committed, as
+  in a real loop.
+* **floor**: the Pinocchio calls of that step (``Robot.dynamics_pass``: crba, generalized
+  gravity, M^-1, the Coriolis pass with its joint Jacobians and rates, the two frame
+  Jacobians, the frame placement), alone, timed in the same run.
 * **reference**: the same step written plainly with numpy (``reference_step`` below:
   ``inv(M)``, ``np.linalg.pinv``, an SVD null space, ``inv(J_e)``, a loop-built image
   Jacobian, Pinocchio SE3 objects), the way a user would first write it.
@@ -45,7 +46,7 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from . import kernel  # noqa: E402
+from . import compiled_loop, kernel  # noqa: E402
 from .camera import PinholeCamera  # noqa: E402
 from .chains import planar_chain_urdf, spatial_chain_urdf  # noqa: E402
 from .controller import PassivityController  # noqa: E402
@@ -92,6 +93,7 @@ class Case:
         features: Image features (4, 2) of the target at q.
         estimate: The estimator state g_bar_co.
         task: Description of the task axes.
+        numpy_controller: The same controller with the compiled kernel off.
     """
 
     name: str
@@ -102,6 +104,7 @@ class Case:
     features: np.ndarray
     estimate: pin.SE3
     task: str
+    numpy_controller: PassivityController
 
 
 def _load_robot(kind: str, n: int | None = None) -> tuple[Robot, str, str]:
@@ -163,6 +166,8 @@ def make_case(kind: str, null_space: str = "dynamic", n: int | None = None, robo
     objective = PostureObjective(robot, reference_posture)
     estimator = ImageEstimator(camera, SQUARE)
     controller = PassivityController(robot, gains, reference, estimator, null_space, objective, 1.0)
+    numpy_controller = PassivityController(robot, gains, reference, estimator, null_space, objective, 1.0)
+    numpy_controller.use_kernel = False
     q, dq = _default_state(robot, kind)
     if robot.m == 3:  # keep the errors in the task plane
         g_co = make_pose([0.02, -0.015, sign * depth], [0, 0, 0.15])
@@ -172,7 +177,7 @@ def make_case(kind: str, null_space: str = "dynamic", n: int | None = None, robo
         g_bar = make_pose([0.01, 0.01, sign * depth], [0.0, 0.02, 0.05])
     features = estimator.measure(g_co)
     name = f"{kind}{'' if n is None else n}/{null_space}"
-    return Case(name, robot, controller, q, dq, features, g_bar, task)
+    return Case(name, robot, controller, q, dq, features, g_bar, task, numpy_controller)
 
 
 # ---------------------------------------------------------------------------- the three timed functions
@@ -181,22 +186,17 @@ def step(case: Case):
 
     Compiled (kernel.py) when numba is installed and ``case.controller.use_kernel`` is True.
     """
-    state = case.robot.update(case.q, case.dq)
-    return case.controller.compute(state, case.features, case.estimate)
+    return case.controller.step(case.q, case.dq, case.features, case.estimate)
 
 
 def step_numpy(case: Case):
-    """The same step by the numpy code (the fallback without numba)."""
-    ctrl = case.controller
-    flag, ctrl.use_kernel = ctrl.use_kernel, False
-    try:
-        return step(case)
-    finally:
-        ctrl.use_kernel = flag
+    """The same step by the numpy code (the fallback without numba), on a twin controller
+    (switching ``use_kernel`` back and forth would re-prepare the constants at every call)."""
+    return case.numpy_controller.step(case.q, case.dq, case.features, case.estimate)
 
 
 def pinocchio_floor(case: Case) -> None:
-    """The Pinocchio calls of ``Robot.update`` alone (what no Python code can avoid)."""
+    """The Pinocchio calls of ``Robot.dynamics_pass`` alone (what no Python code can avoid)."""
     robot = case.robot
     model, data, fid, q, dq = robot.model, robot.data, robot.camera_frame_id, case.q, case.dq
     pin.crba(model, data, q)
@@ -206,7 +206,6 @@ def pinocchio_floor(case: Case) -> None:
     pin.getFrameJacobian(model, data, fid, pin.LOCAL)
     pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
     pin.updateFramePlacement(model, data, fid)
-    data.M, data.Minv, data.C, data.g  # noqa: B018 - the reads are part of the cost
 
 
 def _symmetric(upper: np.ndarray) -> np.ndarray:
@@ -481,13 +480,20 @@ def panda_tracking(duration: float = 5.0, record_every: int = 1) -> Simulation:
 
 
 def bench_simulations(quick: bool) -> list[dict]:
-    runs = [("sim1_like_planar", sim1_like, 1.0 if quick else 10.0, True),
-            ("panda_tracking", panda_tracking, 0.3 if quick else 5.0, True),
-            ("sim1_like_planar (numpy code)", sim1_like, 0.3 if quick else 2.0, False)]
+    """Each run after a 0.05 s warm-up of the same set-up (it loads the compiled functions
+    once per process; their cost is in ``bench_kernel``)."""
+    runs = [("sim1_like_planar", sim1_like, 1.0 if quick else 10.0, "compiled"),
+            ("panda_tracking", panda_tracking, 0.3 if quick else 5.0, "compiled"),
+            ("sim1_like_planar (Python loop, compiled step)", sim1_like, 0.3 if quick else 2.0, "python loop"),
+            ("sim1_like_planar (numpy code)", sim1_like, 0.3 if quick else 2.0, "numpy")]
     rows = []
-    for name, build, duration, compiled in runs:
-        sim = build(duration)
-        sim.controller.use_kernel = sim.controller.use_kernel and compiled
+    for name, build, duration, how in runs:
+        for length in (0.05, duration):
+            sim = build(length)
+            sim.controller.use_kernel = sim.controller.use_kernel and how != "numpy"
+            sim.compiled_loop = how == "compiled"
+            if length != duration:
+                sim.run()
         t0 = time.perf_counter()
         result = sim.run()
         wall = time.perf_counter() - t0
@@ -496,6 +502,7 @@ def bench_simulations(quick: bool) -> list[dict]:
             {
                 "name": name,
                 "compiled": bool(sim.controller.use_kernel and kernel.AVAILABLE),
+                "loop": "compiled" if how == "compiled" and compiled_loop.applicable(sim) else "python",
                 "simulated_s": duration,
                 "dt": sim.dt,
                 "steps": sim.steps,
@@ -546,14 +553,17 @@ def _proc_status_mib(key: str) -> float:
 
 
 def _kernel_child() -> None:
-    """Subprocess body: time importing the package and the first compiled step [s]."""
+    """Subprocess body: time importing the package, the first compiled step and the first
+    compiled simulation [s]."""
     t0 = time.perf_counter()
     case = make_case("panda", "dynamic")
     step(case)  # the first step (sets the basis) runs the numpy code
     t1 = time.perf_counter()
     step(case)  # imports numba and loads (or compiles) the kernel
     t2 = time.perf_counter()
-    print(json.dumps({"setup_s": t1 - t0, "first_compiled_step_s": t2 - t1,
+    sim1_like(0.002).run()  # loads (or compiles) the closed-loop kernel
+    t3 = time.perf_counter()
+    print(json.dumps({"setup_s": t1 - t0, "first_compiled_step_s": t2 - t1, "first_compiled_loop_s": t3 - t2,
                       "compiled": bool(case.controller.use_kernel)}))
 
 
@@ -570,14 +580,15 @@ def bench_kernel(quick: bool) -> dict:
     env = _single_thread_env()
     subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)  # make sure the cache is filled
     row = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout.splitlines()[-1])
-    out["import_and_cache_load_s"] = row["first_compiled_step_s"]
+    out["import_and_cache_load_s"] = row["first_compiled_step_s"] + row["first_compiled_loop_s"]
     if not quick:
         import tempfile
 
         with tempfile.TemporaryDirectory() as cache:
             env["NUMBA_CACHE_DIR"] = cache
             proc = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
-            out["compile_from_empty_cache_s"] = json.loads(proc.stdout.splitlines()[-1])["first_compiled_step_s"]
+            row = json.loads(proc.stdout.splitlines()[-1])
+            out["compile_from_empty_cache_s"] = row["first_compiled_step_s"] + row["first_compiled_loop_s"]
     return out
 
 
@@ -638,9 +649,9 @@ def markdown(results: dict) -> str:
         "## One controller step (q, dq, features, g_bar) -> (tau, u_e)",
         "",
         "Median over batches [us] (best batches: the ratio of the fastest batches, the least "
-        "disturbed by other processes). step: the package's step (compiled kernel when numba is "
-        "installed); numpy code: the same package step with the kernel off (the fallback); "
-        "floor: the Pinocchio calls of `Robot.update` alone; plain numpy: the same step written "
+        "disturbed by other processes). step: `PassivityController.step` (compiled kernel when numba "
+        "is installed); numpy code: the same step with the kernel off (the fallback: "
+        "`Robot.update` and `compute`); floor: the Pinocchio calls of `Robot.dynamics_pass` alone; plain numpy: the same step written "
         "plainly (`bench.reference_step`: inv, pinv, SVD null space, inv(J_e), loop-built image "
         "Jacobian), which equals the package's step to 1e-9 (tests/test_bench.py).",
         "",
@@ -662,13 +673,19 @@ def markdown(results: dict) -> str:
         "",
         "## Simulation speed (RK4, controller at every stage, every step recorded)",
         "",
-        "| run | simulated [s] | dt [s] | wall [s] | simulated s / wall s | wall per step [us] | status |",
-        "|---|---|---|---|---|---|---|",
+        "loop: `compiled` is the closed loop of `compiled_loop.py` (per RK4 stage the Pinocchio pass "
+        "and one compiled call); `python` is the reference loop of `Simulation.run`, with the "
+        "compiled controller step or with the numpy code. Each run follows a 0.05 s warm-up of the "
+        "same set-up in the same process.",
+        "",
+        "| run | loop | simulated [s] | dt [s] | wall [s] | simulated s / wall s | wall per step [us] | status |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in results["simulations"]:
         lines.append(
-            f"| {r['name']} | {r['simulated_s']:g} | {r['dt']:g} | {_fmt(r['wall_s'], 2)} | "
-            f"{_fmt(r['sim_s_per_wall_s'], 2)} | {_fmt(r['wall_us_per_step'])} | {r['status']} |"
+            f"| {r['name']} | {r.get('loop', 'python')} | {r['simulated_s']:g} | {r['dt']:g} | "
+            f"{_fmt(r['wall_s'], 2)} | {_fmt(r['sim_s_per_wall_s'], 2)} | {_fmt(r['wall_us_per_step'])} | "
+            f"{r['status']} |"
         )
     lines += [
         "",
@@ -711,10 +728,10 @@ def markdown(results: dict) -> str:
 def _kernel_line(k: dict) -> str:
     if not k.get("numba"):
         return "numba is not installed: every number above is the numpy code."
-    text = (f"numba {k['numba_version']}: importing numba and loading the cached kernel costs "
-            f"{_fmt(k['import_and_cache_load_s'], 2)} s once per process")
+    text = (f"numba {k['numba_version']}: importing numba and loading the cached kernels (the "
+            f"controller step and the closed loop) costs {_fmt(k['import_and_cache_load_s'], 2)} s once per process")
     if "compile_from_empty_cache_s" in k:
-        text += (f"; compiling it into an empty cache (once per install) "
+        text += (f"; compiling them into an empty cache (once per install) "
                  f"{_fmt(k['compile_from_empty_cache_s'], 1)} s")
     return text + "."
 

@@ -51,10 +51,18 @@ def _table(sim, first_step: int, steps: int) -> np.ndarray:
     table = np.zeros((len(t), 22 + n))
     table[:, :16] = H.reshape(len(t), 16)
     table[:, 16:22] = V
-    if sim.disturbance is not None:
-        for i, ti in enumerate(t.tolist()):
-            table[i, 22:] = np.asarray(sim.disturbance(ti), float)
-    return table
+    return table  # tau_d is filled step by step (_disturb): the user's function runs when its time comes
+
+
+def _disturb(sim, table, row0: int, step: int) -> None:
+    """tau_d at the stage times of this step (k h at step 0, then k h + h/2 and (k + 1) h)."""
+    h = sim.dt
+    times = ((step * h, 0),) if step == 0 else ()
+    times += ((step * h + 0.5 * h, 1), ((step + 1) * h, 2))  # not past the end: the last step has no stages
+    for t, offset in times:
+        row = 2 * step + offset - row0
+        if row < len(table):
+            table[row, 22:] = np.asarray(sim.disturbance(t), float)
 
 
 def run_compiled(sim, rec, bar):
@@ -63,32 +71,43 @@ def run_compiled(sim, rec, bar):
 
     ctrl, robot = sim.controller, sim.robot
     n, h, steps = robot.nv, sim.dt, sim.steps
-    lay = lk.work_layout(n)
+    size = ControlOutput.size(n, robot.m)
+    lay = lk.work_layout(n, robot.m, size)
     work = np.zeros(lay["size"])
     H0 = sim.estimate_pose.homogeneous.reshape(16)
-    for name, value in (("q", sim.q0), ("dq", sim.dq0), ("H", H0), ("qs", sim.q0), ("dqs", sim.dq0), ("Hs", H0)):
+    for name, value in (("q", sim.q0), ("dq", sim.dq0), ("H", H0), ("qs", sim.q0), ("dqs", sim.dq0), ("Hs", H0),
+                        ("svd_start", ctrl._svd_start.reshape(-1)), ("given", ctrl._given)):
         work[lay[name] : lay[name] + value.size] = value
-    q_s, dq_s = work[lay["qs"] : lay["qs"] + n], work[lay["dqs"] : lay["dqs"] + n]
-    H_s = work[lay["Hs"] : lay["Hs"] + 16].reshape(4, 4)
-    scalars = work[lay["scalars"] : lay["scalars"] + 14]
+
+    def view(name, shape):
+        a = lay[name]
+        return work[a : a + int(np.prod(shape))].reshape(shape)
+
+    q_s, dq_s, H_s = view("qs", (n,)), view("dqs", (n,)), view("Hs", (4, 4))
+    scalars = view("scalars", (14,))
+    basis, packed = view("basis", (robot.r, n)), view("packed", (size,))
     w_pe, w_re = ctrl.gains.estimation_weight
-    sim_f = np.array([h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim._check_energy),
-                      float(sim._static), float(sim.disturbance is not None)])
+    sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim._check_energy), float(sim._static),
+             float(sim.disturbance is not None)]
     cols = rec.columns
     sim_i = np.array(
         [n, steps, sim.record_every, 0, 0, rec.layout["head"][1]]
         + [cols[c][0] for c in ("t", "q", "dq", "V", "dissipated", "supply", "supplied", "g_co", "g_co_est",
-                                "camera_position", "head")],
+                                "camera_position", "head")]
+        + [robot.m, size],
         dtype=np.int64,
     )
-    basis = np.zeros((robot.r, n))
-    packed = np.empty(ControlOutput.size(n, robot.m))
     plan_f, plan_i = ctrl._plan
-    given, svd_start = ctrl._given, ctrl._svd_start
-    views = robot.dynamics_views
+    floats = np.concatenate([sim_f, plan_f])
+    ints = np.concatenate([sim_i, plan_i])
+    REC, ROW0 = lk.SIM_I.index("record_index"), lk.SIM_I.index("row0")
+    M, M_inv, C, g = robot.dynamics_views
     cond_at = rec.layout["condition_number"][0]
+    warn_above = sim.condition_warning
     stage, absorb = lk.stage, lk.absorb
     OK, DECLINED, LAST = lk.OK, lk.DECLINED, lk.LAST
+    rows, joints, recorded = rec.rows, rec.joints, 0
+    disturbed = sim.disturbance is not None
 
     def fallback(which, step):
         """Stage ``which`` by Simulation._evaluate (the numpy controller where the kernel declines)."""
@@ -100,8 +119,8 @@ def run_compiled(sim, rec, bar):
             basis[:] = ctrl._previous_basis
         ctrl._previous_basis = basis
         packed[:] = out.packed
-        return absorb(which, step, ddq, packed, V, supply, g_co.homogeneous, sim._camera_pose.homogeneous,
-                      sim_f, sim_i, work, rec.rows)
+        return absorb(which, step, ddq, V, supply, g_co.homogeneous, sim._camera_pose.homogeneous, floats, ints,
+                      work, rows)
 
     status, message, error = "complete", "", None
     step = 0
@@ -111,25 +130,32 @@ def run_compiled(sim, rec, bar):
     try:
         for step in range(steps + 1):
             interrupts.check()
-            if table is None or 2 * step + 2 >= sim_i[4] + len(table):
+            if table is None or 2 * step + 2 >= ints[ROW0] + len(table):
                 table = _table(sim, step, min(CHUNK, steps - step + 1))
-                sim_i[4] = 2 * step
+                ints[ROW0] = 2 * step
+                if disturbed and step > 0:  # this step's start was filled with the previous chunk
+                    table[0, 22:] = np.asarray(sim.disturbance(step * h), float)
+            if disturbed and step < steps:
+                _disturb(sim, table, int(ints[ROW0]), step)
             for which in range(4):
                 J6, J6_dot, pose = robot.dynamics_pass(q_s, dq_s)
-                H_wc = pose.homogeneous
                 if step == 0 and which == 0:
                     code = DECLINED  # the first step sets the null-space basis (numpy code, by design)
                 else:
-                    code = stage(which, step, *views, J6, J6_dot, H_wc, table, basis, svd_start, given, plan_f,
-                                 plan_i, sim_f, sim_i, packed, work, rec.rows)
+                    code = stage(which, step, M, M_inv, C, g, J6, J6_dot, pose.homogeneous, table, floats, ints,
+                                 work, rows)
                 if code == DECLINED:
                     code = fallback(which, step)
                 if which == 0:
-                    _warn_near_singularity(sim, rec, step * h, packed[cond_at])
+                    if joints is not None and ints[REC] > recorded:
+                        recorded = int(ints[REC])
+                        joints[recorded - 1] = robot.joint_origins()  # still the pass of this stage
+                    if packed[cond_at] > warn_above and not rec.warnings:
+                        sim._warn_singularity(rec, step * h, float(packed[cond_at]))
                 if code == LAST:
                     break
                 if code != OK:
-                    _raise(sim, code, lk, step, which, work, lay, scalars, packed)
+                    _raise(sim, code, lk, step, work, lay, scalars, packed)
             if bar is not None and step < steps:
                 bar(step + 1)
     except STOPPING as exc:
@@ -139,17 +165,12 @@ def run_compiled(sim, rec, bar):
         if bar is not None:
             bar(None)
         ctrl._previous_basis = basis.copy()
-        rec.i = int(sim_i[3])
+        rec.i = int(ints[REC])
     result = rec.result(status, message, time.perf_counter() - start)
     return finish(result, status, message, error)
 
 
-def _warn_near_singularity(sim, rec, t, condition_number):
-    if condition_number > sim.condition_warning and not rec.warnings:
-        sim._warn_singularity(rec, t, condition_number)
-
-
-def _raise(sim, code, lk, step, which, work, lay, scalars, packed):
+def _raise(sim, code, lk, step, work, lay, scalars, packed):
     """The DivergenceError of the Python loop for a stop code of the compiled one."""
     n, t = sim.robot.nv, step * sim.dt
     if code == lk.NON_FINITE:

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _I_M, _jit, _step
+from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _jit, _step
 
 __all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
 
@@ -31,14 +31,15 @@ SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy",
 _H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST = range(8)
 #: Integer settings and counters of a run (sim_i); the recorder offsets follow them.
 SIM_I = ("n", "steps", "record_every", "record_index", "row0", "head", "o_t", "o_q", "o_dq", "o_V",
-         "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head")
+         "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head", "m", "packed")
 (_N, _STEPS, _EVERY, _REC, _ROW0, _HEADW, _O_T, _O_Q, _O_DQ, _O_V, _O_DIS, _O_SUP, _O_SUPD, _O_GCO,
- _O_GEST, _O_CAM, _O_HEAD) = range(17)
+ _O_GEST, _O_CAM, _O_HEAD, _M, _P) = range(19)
 
 
 @_jit
-def _offsets(n):
-    """Offsets in the work array: state, stage inputs, stage results, running sums."""
+def _offsets(n, m, p):
+    """Offsets in the work array: state, stage inputs, stage results, running sums, then the
+    controller's scratch (previous basis, SVD start, given, packed output of size p)."""
     q = 0
     dq = q + n
     H = dq + n
@@ -50,14 +51,20 @@ def _offsets(n):
     K = v + 4 * n  # K_1..K_4 (24)
     theta = K + 24  # the stage increment of the last RKMK stage (6)
     sc = theta + 6  # diss_1..4, supply_1..4, dissipated, supplied, supplied_abs, V0, V, speed
-    size = sc + 14
-    return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, size
+    basis = sc + 14
+    svd = basis + (n - m) * n
+    given = svd + m * m
+    packed = given + 6 + 2 * n + 1
+    size = packed + p
+    return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, basis, svd, given, packed, size
 
 
-def work_layout(n: int) -> dict[str, int]:
-    """name -> offset in the work array for n joints (``size``: its length)."""
-    names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "size")
-    return dict(zip(names, (int(x) for x in _offsets(n))))
+def work_layout(n: int, m: int, p: int) -> dict[str, int]:
+    """name -> offset in the work array (``size``: its length) for n joints, m task axes and a
+    packed controller output of p numbers."""
+    names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "basis", "svd_start", "given",
+             "packed", "size")
+    return dict(zip(names, (int(x) for x in _offsets(n, m, p))))
 
 
 #: Scalars after work["scalars"]: the per-stage terms and the running sums.
@@ -100,22 +107,24 @@ def _exp6(xi, H):
     H[3, 3] = 1.0
 
 
-#: B_k / k! for the Bernoulli numbers B_0..B_8: dexp^-1 = sum_k B_k / k! (-ad)^k (odd k > 1 vanish).
-_DEXPINV = (1.0, -0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0)
+#: B_k / k! for the Bernoulli numbers B_0..B_12: dexp^-1 = sum_k B_k / k! (-ad)^k (odd k > 1 vanish).
+_DEXPINV = (1.0, -0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0, 0.0,
+            1.0 / 47900160.0, 0.0, -691.0 / 1307674368000.0)
 
 
 @_jit
 def _dexp_inv(theta, x, out):
     """out = Jlog6(exp(theta^)) x, the inverse right Jacobian of SE(3) applied to x (6,).
 
-    The Bernoulli series to order 8: its error is ~|theta|^10 / 5e8, below rounding for the
-    stage increments h K of a simulation (|theta| << 1).
+    The Bernoulli series to order 12: below rounding for |theta| < 0.3 (the stage increments
+    h K of a simulation are far smaller), ~1e-9 at |theta| = 1. At small angles it is closer
+    to the exact value than pin.Jlog6's Taylor branch (2e-10 off at |theta| = 1e-3).
     """
     v0, v1, v2, w0, w1, w2 = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
     y = x.copy()
     for i in range(6):
         out[i] = x[i]
-    for k in range(1, 9):
+    for k in range(1, 13):
         # y <- -ad_theta y = -[w x y_v + v x y_w; w x y_w]
         a0 = -(w1 * y[2] - w2 * y[1] + v1 * y[5] - v2 * y[4])
         a1 = -(w2 * y[0] - w0 * y[2] + v2 * y[3] - v0 * y[5])
@@ -157,16 +166,24 @@ def _times(A, B, out):
 
 
 @_jit
-def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, Zp, svd_start, given, plan_f, plan_i,
-          sim_f, sim_i, packed, work, rows):
+def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, floats, ints, work, rows):
     """Evaluate RK4 stage ``which`` (0-3) of step ``step`` and advance the scheme; a code.
 
     ``table`` rows hold the target at the stage times (2 per step: k h and (k + 1/2) h,
     from row sim_i[row0]): H_wo (16), V_wo (6), tau_d (n). The stage's (q, dq, g_bar) are
-    read from the work array, where ``absorb`` left them.
+    read from the work array, where ``absorb`` left them. ``floats`` is sim_f then the
+    controller's plan_f, ``ints`` sim_i then plan_i (kernel.pack_plan).
     """
-    n = sim_i[_N]
-    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, size = _offsets(n)
+    sim_f, plan_f = floats[: len(SIM_F)], floats[len(SIM_F) :]
+    sim_i, plan_i = ints[: len(SIM_I)], ints[len(SIM_I) :]
+    n, m = sim_i[_N], sim_i[_M]
+    r = n - m
+    o = _offsets(n, m, sim_i[_P])
+    o_qs, o_dqs, o_Hs = o[3], o[4], o[5]
+    Zp = work[o[11] : o[11] + r * n].reshape((r, n))
+    svd_start = work[o[12] : o[12] + m * m].reshape((m, m))
+    given = work[o[13] : o[13] + 6 + 2 * n + 1]
+    packed = work[o[14] : o[14] + sim_i[_P]]
     row = 2 * step + (0 if which == 0 else (2 if which == 3 else 1)) - sim_i[_ROW0]
     H_wo = table[row, 0:16].reshape((4, 4))
     V_wo = table[row, 16:22]
@@ -179,9 +196,8 @@ def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, Zp, svd_start, g
     H_ee = _rigid_inverse_times(H_s, H_co)
     if image:  # the features the camera sees, as ImageEstimator.measure
         k = plan_i[_I_K]
-        m = plan_i[_I_M]
-        o = _F_HEAD + 16 + 36 + 6 * m + 18 + m + n  # P_h in the float plan (kernel.pack_plan)
-        P_h = plan_f[o : o + 4 * k].reshape((k, 4))
+        o_ph = _F_HEAD + 16 + 36 + 6 * m + 18 + m + n  # P_h in the float plan (kernel.pack_plan)
+        P_h = plan_f[o_ph : o_ph + 4 * k].reshape((k, 4))
         lam, sign = plan_f[_F_LAMBDA], plan_f[_F_SIGN]
         features = np.empty((k, 2))
         for i in range(k):
@@ -199,8 +215,6 @@ def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, Zp, svd_start, g
         given[5] = 0.5 * H_ee[1, 0] - 0.5 * H_ee[0, 1]
     if not _step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i, packed):
         return DECLINED
-    m = plan_i[_I_M]
-    r = n - m
     if which == 0:  # commit the basis, as the controller does at a recorded step
         o_z = 6 * n + 24 + 6 + m + 4 * n * n
         for i in range(r):
@@ -238,15 +252,21 @@ def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, Zp, svd_start, g
         pp = H_ee[0, 3] * H_ee[0, 3] + H_ee[1, 3] * H_ee[1, 3] + H_ee[2, 3] * H_ee[2, 3]
         storage = 0.5 * w_pe * pp + w_re * (0.5 * (3.0 - (H_ee[0, 0] + H_ee[1, 1] + H_ee[2, 2])))
         V = packed[o_sc2 + 1] + packed[o_sc2 + 2] + storage
-    return absorb(which, step, ddq, packed, V, supply, H_co, H_wc, sim_f, sim_i, work, rows)
+    return absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows)
 
 
 @_jit
-def absorb(which, step, ddq, packed, V, supply, H_co, H_wc, sim_f, sim_i, work, rows):
+def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     """The bookkeeping of stage ``which``: record and checks at stage 0, the RK4 / RKMK4 update,
-    and the next stage's (q, dq, g_bar) in the work array. A code (OK, LAST or a stop)."""
+    and the next stage's (q, dq, g_bar) in the work array. A code (OK, LAST or a stop).
+
+    The stage's controller output is the packed array in the work array."""
+    sim_f, sim_i = floats[: len(SIM_F)], ints[: len(SIM_I)]
     n = sim_i[_N]
-    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, size = _offsets(n)
+    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, o_b, o_svd, o_g, o_p, size = _offsets(
+        n, sim_i[_M], sim_i[_P]
+    )
+    packed = work[o_p : o_p + sim_i[_P]]
     h = sim_f[_H]
     q = work[o_q : o_q + n]
     dq = work[o_dq : o_dq + n]

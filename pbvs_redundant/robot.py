@@ -390,6 +390,12 @@ class Robot:
         pts.append(self._scratch.oMf[self.camera_frame_id].translation)
         return np.array(pts)
 
+    def joint_origins(self) -> np.ndarray:
+        """World positions (njoints - 1, 3) of the joint origins at the last ``dynamics_pass``
+        (its Coriolis pass ran the forward kinematics): no new pass."""
+        oMi = self.data.oMi
+        return np.array([oMi[j].translation for j in range(1, self.model.njoints)])
+
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration of the plant (19) by the articulated-body algorithm."""
         return pin.aba(self.model, self._plant, q, dq, tau).copy()

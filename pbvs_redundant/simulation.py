@@ -484,6 +484,16 @@ class _Recorder:
             if name != "head"
         }
         self.head = self.rows[:, self.columns["head"][0] : self.columns["head"][1]]
+        # With obstacles, the joint origins of every sample (read from the sample's own pass).
+        self.joints = np.zeros((capacity, r.model.njoints - 1, 3)) if sim.obstacles else None
+
+    def record_joints(self, i: int, q, dq) -> None:
+        """The joint origins of sample i, from the robot's last pass when it was at (q, dq)."""
+        robot = self.sim.robot
+        if robot.views_are_for(q, dq):
+            self.joints[i] = robot.joint_origins()
+        else:  # something ran another pass since (a custom objective): place the arm again
+            self.joints[i] = robot.joint_positions(q)[:-1]
 
     def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, camera_pose):
         a, i = self.a, self.i
@@ -498,6 +508,8 @@ class _Recorder:
         a["g_co"][i] = g_co.homogeneous
         a["g_co_est"][i] = g_bar.homogeneous
         a["camera_position"][i] = camera_pose.translation
+        if self.joints is not None:
+            self.record_joints(i, q, dq)
         self.i += 1
 
     def _derived(self, a: dict) -> dict:
@@ -534,9 +546,7 @@ class _Recorder:
         out["features_est"] = _project_all(sim.camera, H_bar, sim.points)
         if sim.obstacles:
             # Joint origins and the camera (samples, joints + 1, 3); each wall's signed distance.
-            pts = np.zeros((len(a["q"]), robot.model.njoints, 3))
-            for k, q in enumerate(a["q"]):
-                pts[k] = robot.joint_positions(q)
+            pts = np.concatenate([self.joints[: self.i], a["camera_position"][:, None, :]], axis=1)
             d = np.stack([np.min((pts - w.point) @ w.normal, axis=1) for w in sim.obstacles], axis=1)
             out["obstacle_distance"] = d
             out["min_obstacle_distance"] = d.min(axis=1)
