@@ -651,7 +651,8 @@ def markdown(results: dict) -> str:
         "Median over batches [us] (best batches: the ratio of the fastest batches, the least "
         "disturbed by other processes). step: `PassivityController.step` (compiled kernel when numba "
         "is installed); numpy code: the same step with the kernel off (the fallback: "
-        "`Robot.update` and `compute`); floor: the Pinocchio calls of `Robot.dynamics_pass` alone; plain numpy: the same step written "
+        "`Robot.update` and `compute`); floor: the Pinocchio calls of `Robot.dynamics_pass` alone; "
+        "plain numpy: the same step written "
         "plainly (`bench.reference_step`: inv, pinv, SVD null space, inv(J_e), loop-built image "
         "Jacobian), which equals the package's step to 1e-9 (tests/test_bench.py).",
         "",

@@ -101,7 +101,8 @@ def run_compiled(sim, rec, bar):
     floats = np.concatenate([sim_f, plan_f])
     ints = np.concatenate([sim_i, plan_i])
     REC, ROW0 = lk.SIM_I.index("record_index"), lk.SIM_I.index("row0")
-    M, M_inv, C, g = robot.dynamics_views
+    M, _, C, g = robot.dynamics_views
+    R_wc, p_wc = robot.camera_views
     cond_at = rec.layout["condition_number"][0]
     warn_above = sim.condition_warning
     stage, absorb = lk.stage, lk.absorb
@@ -124,26 +125,26 @@ def run_compiled(sim, rec, bar):
 
     status, message, error = "complete", "", None
     step = 0
-    table = None
+    table, table_end = None, 0
     start = time.perf_counter()
     interrupts = deferred_interrupts().start()
     try:
         for step in range(steps + 1):
             interrupts.check()
-            if table is None or 2 * step + 2 >= ints[ROW0] + len(table):
+            if 2 * step + 2 >= table_end:
                 table = _table(sim, step, min(CHUNK, steps - step + 1))
                 ints[ROW0] = 2 * step
+                table_end = 2 * step + len(table)
                 if disturbed and step > 0:  # this step's start was filled with the previous chunk
                     table[0, 22:] = np.asarray(sim.disturbance(step * h), float)
             if disturbed and step < steps:
                 _disturb(sim, table, int(ints[ROW0]), step)
             for which in range(4):
-                J6, J6_dot, pose = robot.dynamics_pass(q_s, dq_s)
                 if step == 0 and which == 0:
                     code = DECLINED  # the first step sets the null-space basis (numpy code, by design)
-                else:
-                    code = stage(which, step, M, M_inv, C, g, J6, J6_dot, pose.homogeneous, table, floats, ints,
-                                 work, rows)
+                else:  # M^-1 is factored by the stage itself
+                    J6, J6_dot, _ = robot.dynamics_pass(q_s, dq_s, inverse=False)
+                    code = stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, work, rows)
                 if code == DECLINED:
                     code = fallback(which, step)
                 if which == 0:

@@ -140,7 +140,7 @@ class ControlOutput:
         missing = set(lay) - set(values) - _NOT_STORED
         if missing:
             raise TypeError(f"ControlOutput.from_fields is missing {sorted(missing)}")
-        for name, (a, b, shape) in lay.items():
+        for name, (a, b, _) in lay.items():
             if name in _NOT_STORED:
                 continue
             packed[a:b] = np.ravel(values[name])

@@ -382,7 +382,8 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
     n, m, k = plan_i[_I_N], plan_i[_I_M], plan_i[_I_K]
     r = n - m
     dynamic, shaped, image = plan_i[_I_DYNAMIC] != 0, plan_i[_I_SHAPED] != 0, plan_i[_I_IMAGE] != 0
-    projected, active, kind, n_lim = plan_i[_I_PROJECTED] != 0, plan_i[_I_ACTIVE] != 0, plan_i[_I_OBJECTIVE], plan_i[_I_LIMITED]
+    projected, active = plan_i[_I_PROJECTED] != 0, plan_i[_I_ACTIVE] != 0
+    kind, n_lim = plan_i[_I_OBJECTIVE], plan_i[_I_LIMITED]
     axes = plan_i[_I_HEAD : _I_HEAD + m]
     q_index = plan_i[_I_HEAD + m : _I_HEAD + m + n_lim]
     v_index = plan_i[_I_HEAD + m + n_lim : _I_HEAD + m + 2 * n_lim]
@@ -570,7 +571,8 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             value += d * d
         value = -0.5 * value
     elif kind == OBJECTIVE_JOINT_LIMITS:  # cubic potentials inside the margins
-        lower, upper, delta = plan_f[o : o + n_lim], plan_f[o + n_lim : o + 2 * n_lim], plan_f[o + 2 * n_lim : o + 3 * n_lim]
+        lower, upper = plan_f[o : o + n_lim], plan_f[o + n_lim : o + 2 * n_lim]
+        delta = plan_f[o + 2 * n_lim : o + 3 * n_lim]
         value = 0.0
         for i in range(n_lim):
             x = q[q_index[i]]

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _jit, _step
+from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _jit, _step
 
 __all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
 
@@ -64,7 +64,7 @@ def work_layout(n: int, m: int, p: int) -> dict[str, int]:
     packed controller output of p numbers."""
     names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "basis", "svd_start", "given",
              "packed", "size")
-    return dict(zip(names, (int(x) for x in _offsets(n, m, p))))
+    return dict(zip(names, (int(x) for x in _offsets(n, m, p)), strict=True))
 
 
 #: Scalars after work["scalars"]: the per-stage terms and the running sums.
@@ -140,6 +140,22 @@ def _dexp_inv(theta, x, out):
 
 
 @_jit
+def _spd_inverse(M):
+    """M^-1 (full) of a symmetric positive definite M read from its upper triangle, or an
+    empty array when M is not positive definite."""
+    n = M.shape[0]
+    A = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            A[i, j] = M[i, j]
+            A[j, i] = M[i, j]
+    L = _cholesky(A)
+    if L.shape[0] == 0:
+        return L
+    return _cho_solve(L, np.eye(n))
+
+
+@_jit
 def _rigid_inverse_times(A, B):
     """A^-1 B for rigid 4x4 transforms A, B."""
     out = np.zeros((4, 4))
@@ -166,8 +182,12 @@ def _times(A, B, out):
 
 
 @_jit
-def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, floats, ints, work, rows):
+def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, work, rows):
     """Evaluate RK4 stage ``which`` (0-3) of step ``step`` and advance the scheme; a code.
+
+    M (upper triangle read), C, N, J_b, dJ_b/dt and the camera pose (R_wc, p_wc) are the
+    robot's pass at this stage; M^-1 is taken here from the Cholesky factor of M (the pass
+    skips computeMinverse).
 
     ``table`` rows hold the target at the stage times (2 per step: k h and (k + 1/2) h,
     from row sim_i[row0]): H_wo (16), V_wo (6), tau_d (n). The stage's (q, dq, g_bar) are
@@ -188,6 +208,16 @@ def stage(which, step, M, M_inv, C, g, J6, J6_dot, H_wc, table, floats, ints, wo
     H_wo = table[row, 0:16].reshape((4, 4))
     V_wo = table[row, 16:22]
     tau_d = table[row, 22 : 22 + n]
+    H_wc = np.empty((4, 4))
+    for i in range(3):
+        for j in range(3):
+            H_wc[i, j] = R_wc[i, j]
+        H_wc[i, 3] = p_wc[i]
+        H_wc[3, i] = 0.0
+    H_wc[3, 3] = 1.0
+    M_inv = _spd_inverse(M)
+    if M_inv.shape[0] == 0:
+        return DECLINED
     H_co = _rigid_inverse_times(H_wc, H_wo)
     H_s = work[o_Hs : o_Hs + 16].reshape((4, 4))
     q_s = work[o_qs : o_qs + n]

@@ -139,6 +139,12 @@ class Robot:
         #: views, read once here because each attribute read builds a new array object (~0.7 us).
         self.dynamics_views = (self.data.M, self.data.Minv, self.data.C, self.data.g)
         self._pass_arguments = (None, None)
+        # Views of the joint placements' translations in data.oMi, live like dynamics_views.
+        self._joint_placements = [self.data.oMi[j] for j in range(1, model.njoints)]
+        self._joint_origin_views = [placement.translation for placement in self._joint_placements]
+        # The camera frame's placement in data.oMf (updated by each pass), as views.
+        placement = self._camera_placement = self.data.oMf[self.camera_frame_id]
+        self.camera_views = (placement.rotation, placement.translation)
         #: Every joint's configuration is a vector: q (+) v = q + v and q1 (-) q0 = q1 - q0.
         self.vector_space = model.nq == model.nv and all(
             j.shortname() in _VECTOR_SPACE_JOINTS for j in model.joints[1:]
@@ -324,7 +330,9 @@ class Robot:
             )
 
     # ------------------------------------------------------------------ the update point
-    def dynamics_pass(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, pin.SE3]:
+    def dynamics_pass(
+        self, q: np.ndarray, dq: np.ndarray, inverse: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, pin.SE3]:
         """Every Pinocchio call of one controller step at (q, dq): (J_b, dJ_b/dt, g_wc).
 
         The set is the cheapest that gives M, M^-1, C, N, J_b and dJ_b/dt: the Coriolis pass
@@ -332,11 +340,14 @@ class Robot:
         (exactly what ``computeJointJacobiansTimeVariation`` would), so it comes last and the
         frame Jacobians read it directly. M, M^-1 (upper triangles), C and N stay in
         ``dynamics_views`` until the next pass; ``update`` takes a snapshot of them.
+        ``inverse=False`` skips M^-1 (its view then holds a stale value) for a caller that
+        factors M itself.
         """
         model, data, fid = self.model, self.data, self.camera_frame_id
         pin.crba(model, data, q)
         pin.computeGeneralizedGravity(model, data, q)
-        pin.computeMinverse(model, data, q)
+        if inverse:
+            pin.computeMinverse(model, data, q)
         pin.computeCoriolisMatrix(model, data, q, dq)
         J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
         J6_dot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
@@ -393,8 +404,7 @@ class Robot:
     def joint_origins(self) -> np.ndarray:
         """World positions (njoints - 1, 3) of the joint origins at the last ``dynamics_pass``
         (its Coriolis pass ran the forward kinematics): no new pass."""
-        oMi = self.data.oMi
-        return np.array([oMi[j].translation for j in range(1, self.model.njoints)])
+        return np.array(self._joint_origin_views)
 
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration of the plant (19) by the articulated-body algorithm."""

@@ -515,7 +515,6 @@ class _Recorder:
     def _derived(self, a: dict) -> dict:
         """The recorded series that follow from the controller outputs, the poses and q."""
         sim, lay, head = self.sim, self.layout, self.head[: self.i]
-        robot = sim.robot
 
         def column(name):
             start, stop, shape = lay[name]

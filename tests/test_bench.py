@@ -82,7 +82,8 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
                          "sim1_like_planar (numpy code)"}
     assert all(r["status"] == "complete" and r["sim_s_per_wall_s"] > 0 for r in sims.values())
     compiled = bench.kernel.AVAILABLE
-    assert [sims[k]["loop"] for k in ("sim1_like_planar", "panda_tracking")] == ["compiled" if compiled else "python"] * 2
+    loops = [sims[k]["loop"] for k in ("sim1_like_planar", "panda_tracking")]
+    assert loops == ["compiled" if compiled else "python"] * 2
     assert res["memory"]["peak_rss_mib"] > 0 and res["memory"]["status"] == "complete"
     assert len(res["targets"]) == 6 and all(isinstance(t["met"], bool) for t in res["targets"])
     md = (out / "results.md").read_text()
