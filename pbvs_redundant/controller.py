@@ -8,12 +8,12 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from .control_output import ControlOutput
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
 from .extended_space import extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
-from .control_output import ControlOutput
 from .robot import Robot, RobotState
 from .se3 import error_vector_of_matrix, rotation_potential
 from .tasks import SecondaryObjective
