@@ -1,11 +1,19 @@
 """The controller step compiled with numba: the maths of the numpy code, in one call.
 
-Optional: ``PassivityController.compute`` uses it when numba imports (``pip install
-pbvs_redundant[fast]``) and the step is one it covers: a previous null-space basis to stay
-continuous with (every step after the first), cond(J_b) inside the limit, a well-posed
+Optional: ``PassivityController.step`` and ``compute`` use it when numba imports (``pip
+install pbvs_redundant[fast]``) and the step is one it covers: a previous null-space basis to
+stay continuous with (every step after the first), cond(J_b) inside the limit, a well-posed
 alignment. Otherwise, and always with the environment variable ``PBVS_NO_NUMBA=1`` or
 ``controller.use_kernel = False``, the numpy code runs; both give the same result to
 rounding (~1e-13, checked by tests/test_kernel.py).
+
+The step reads Pinocchio's arrays in place (M and M^-1 from their upper triangles, C, N,
+the frame Jacobians), evaluates the posture and joint-limit objectives itself (any other
+objective is evaluated in Python and handed in), and writes every output into one array the
+caller allocates (``output_layout``): returning arrays from numba costs ~1 us each, and
+``ControlOutput`` makes views of that array only when an attribute is read. The constants
+of the law come in two arrays (``pack_plan``). The SVD of J_b starts from the last step's
+left singular vectors, so one or two Jacobi sweeps finish it.
 
 Why: from Python every numpy call costs 1-3 us whatever its size and a step needs about a
 hundred of them, against ~15 us for all its Pinocchio calls. Compiled, the small dense
