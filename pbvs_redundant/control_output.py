@@ -67,7 +67,8 @@ class ControlOutput:
         objective_value: H(q) of the secondary objective (NaN without one).
         manipulability: sqrt(det(J_b J_b^T)).
         condition_number: cond(J_b), which bounds how close J_e is to singular.
-        extended: The extended task space of this step.
+        extended: The extended task space of this step (its ``inverse_rate`` is formed when
+            first read: the step itself never needs the matrix, only its product with x_ed_dot).
     """
 
     __slots__ = ("packed", "n", "m", "_layout", "_extended")
@@ -137,6 +138,7 @@ class ControlOutput:
         lay = layout(n, m)
         packed = np.empty(lay["size"][1])
         values = dict(fields, **{name: getattr(ext, name) for name in ExtendedTaskSpace._fields if name != "m"})
+        values.pop("inverse_rate")  # not stored: formed from J_e^-1 and J_e_dot when read
         missing = set(lay) - set(values) - _NOT_STORED
         if missing:
             raise TypeError(f"ControlOutput.from_fields is missing {sorted(missing)}")
@@ -153,9 +155,10 @@ class ControlOutput:
         ext = self._extended
         if ext is None:
             get = self._get
+            J_e_inv, J_e_dot = get("inverse"), get("jacobian_rate")
             ext = self._extended = ExtendedTaskSpace(
-                get("jacobian"), get("jacobian_rate"), get("inverse"), get("inverse_rate"), get("basis"),
-                get("basis_rate"), get("singular_values"), self.m,
+                get("jacobian"), J_e_dot, J_e_inv, -(J_e_inv @ J_e_dot @ J_e_inv),  # (16)
+                get("basis"), get("basis_rate"), get("singular_values"), self.m,
             )
         return ext
 

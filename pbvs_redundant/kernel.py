@@ -505,18 +505,13 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
     J_e = out[o_je : o_je + n * n].reshape((n, n))
     J_e_dot = out[o_je + n * n : o_je + 2 * n * n].reshape((n, n))
     J_e_inv = out[o_je + 2 * n * n : o_je + 3 * n * n].reshape((n, n))
-    J_e_inv_dot = out[o_je + 3 * n * n : o_je + 4 * n * n].reshape((n, n))
-    o_z = o_je + 4 * n * n
+    o_z = o_je + 3 * n * n  # d/dt J_e^-1 (2 n^3 multiply-adds) is left to ControlOutput, on demand
     J_e[:m] = J
     J_e[m:] = J_n
     J_e_dot[:m] = J_dot
     J_e_dot[m:] = J_n_dot
     J_e_inv[:, :m] = J_task_inv
     J_e_inv[:, m:] = Z.T
-    P = _mm(_mm(J_e_inv, J_e_dot), J_e_inv)
-    for i in range(n):
-        for j in range(n):
-            J_e_inv_dot[i, j] = -P[i, j]
     for i in range(r):
         for j in range(n):
             out[o_z + i * n + j] = Z[i, j]
@@ -623,18 +618,22 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
     qd_dot = out[o_qd : o_qd + n]
     xi = out[o_xi : o_xi + n]
     dq_err = out[o_dqe : o_dqe + n]
-    qd_ddot = np.empty(n)
     for i in range(n):
         a0 = 0.0
-        a1 = 0.0
         a2 = -xed[i]
         for j in range(n):
             a0 += J_e_inv[i, j] * xed[j]
-            a1 += J_e_inv[i, j] * xed_dot[j] + J_e_inv_dot[i, j] * xed[j]
             a2 += J_e[i, j] * dq[j]
         qd_dot[i] = a0
-        qd_ddot[i] = a1
         xi[i] = a2
+    # q_d_ddot = d/dt (J_e^-1 x_ed_dot) = J_e^-1 (x_ed_ddot - J_e_dot q_d_dot), with (16).
+    w = np.empty(n)
+    for i in range(n):
+        acc = xed_dot[i]
+        for j in range(n):
+            acc -= J_e_dot[i, j] * qd_dot[j]
+        w[i] = acc
+    qd_ddot = _mv(J_e_inv, w)
     for i in range(n):
         dq_err[i] = dq[i] - qd_dot[i]
     M_dq_err = np.empty(n)
@@ -700,7 +699,8 @@ def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] |
     """name -> (start, stop, shape) in the packed output of one step; shape None for a float.
 
     The vectors and scalars come first (a recorder copies that head in one go), then the
-    extended task space. ``null_space_velocity`` and its error are the tails of x_ed_dot, xi_e.
+    extended task space (without d/dt J_e^-1, which ``ControlOutput.extended`` forms on demand).
+    ``null_space_velocity`` and its error are the tails of x_ed_dot, xi_e.
     """
     r = n - m
     items = [("torque", (n,)), ("estimator_input", (6,)), ("estimate_velocity", (6,)), ("control_error", (6,)),
@@ -709,7 +709,7 @@ def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] |
              ("dissipation", None), ("kinetic_storage", None), ("control_storage", None),
              ("objective_value", None), ("manipulability", None), ("condition_number", None),
              ("singular_values", (m,)), ("jacobian", (n, n)), ("jacobian_rate", (n, n)), ("inverse", (n, n)),
-             ("inverse_rate", (n, n)), ("basis", (r, n)), ("basis_rate", (r, n))]
+             ("basis", (r, n)), ("basis_rate", (r, n))]
     out, o = {}, 0
     for name, shape in items:
         size = 1 if shape is None else int(np.prod(shape))

@@ -246,7 +246,7 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     if not _step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i, packed):
         return DECLINED
     if which == 0:  # commit the basis, as the controller does at a recorded step
-        o_z = 6 * n + 24 + 6 + m + 4 * n * n
+        o_z = 6 * n + 24 + 6 + m + 3 * n * n
         for i in range(r):
             for j in range(n):
                 Zp[i, j] = packed[o_z + i * n + j]
