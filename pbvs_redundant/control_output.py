@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .extended_space import ExtendedTaskSpace
-from .null_space import dynamically_consistent_jacobian
 from .kernel import output_layout
+from .null_space import dynamically_consistent_jacobian
 
 __all__ = ["ControlOutput"]
 
