@@ -6,7 +6,6 @@ import numpy as np
 
 from .extended_space import ExtendedTaskSpace
 from .kernel import output_layout
-from .null_space import dynamically_consistent_jacobian
 
 __all__ = ["ControlOutput"]
 
@@ -68,9 +67,8 @@ class ControlOutput:
         objective_value: H(q) of the secondary objective (NaN without one).
         manipulability: sqrt(det(J_b J_b^T)).
         condition_number: cond(J_b), which bounds how close J_e is to singular.
-        extended: The extended task space of this step, formed when first read from the
-            parts the step stored (J_b, its rate, J^#, Z, Z_dot and, for the dynamic J_n, M
-            and C): the compiled step only multiplies vectors by J_n, J_n_dot and J_n^T.
+        extended: The extended task space of this step (its ``inverse_rate`` is formed when
+            first read: the step itself never needs the matrix, only its product with x_ed_dot).
     """
 
     __slots__ = ("packed", "n", "m", "_layout", "_extended")
@@ -137,16 +135,10 @@ class ControlOutput:
         """
         ext: ExtendedTaskSpace = fields.pop("extended")
         n, m = ext.jacobian.shape[0], ext.m
-        fields = {k: v for k, v in fields.items() if k not in _NOT_STORED}
         lay = layout(n, m)
         packed = np.empty(lay["size"][1])
-        values = dict(
-            fields, task_jacobian=ext.jacobian[:m], task_jacobian_rate=ext.jacobian_rate[:m],
-            task_inverse=ext.inverse[:, :m], basis=ext.basis, basis_rate=ext.basis_rate,
-            singular_values=ext.singular_values,
-            # The parts the extended space would be formed from are not needed: it is at hand.
-            inertia=np.nan, coriolis=np.nan, dynamic=np.nan,
-        )
+        values = dict(fields, **{name: getattr(ext, name) for name in ExtendedTaskSpace._fields if name != "m"})
+        values.pop("inverse_rate")  # not stored: formed from J_e^-1 and J_e_dot when read
         missing = set(lay) - set(values) - _NOT_STORED
         if missing:
             raise TypeError(f"ControlOutput.from_fields is missing {sorted(missing)}")
@@ -162,24 +154,13 @@ class ControlOutput:
     def extended(self) -> ExtendedTaskSpace:
         ext = self._extended
         if ext is None:
-            ext = self._extended = self._form_extended()
+            get = self._get
+            J_e_inv, J_e_dot = get("inverse"), get("jacobian_rate")
+            ext = self._extended = ExtendedTaskSpace(
+                get("jacobian"), J_e_dot, J_e_inv, -(J_e_inv @ J_e_dot @ J_e_inv),  # (16)
+                get("basis"), get("basis_rate"), get("singular_values"), self.m,
+            )
         return ext
-
-    def _form_extended(self) -> ExtendedTaskSpace:
-        """J_e, J_e^-1 and their rates (14)-(16) from the parts the compiled step stored."""
-        get = self._get
-        J, J_dot, Z, Z_dot = get("task_jacobian"), get("task_jacobian_rate"), get("basis"), get("basis_rate")
-        if self.packed[self._layout["dynamic"][0]] == 1.0:
-            C = get("coriolis")
-            J_n, J_n_dot = dynamically_consistent_jacobian(Z, Z_dot, get("inertia"), C + C.T)
-        else:
-            J_n, J_n_dot = Z, Z_dot
-        J_e = np.concatenate((J, J_n))
-        J_e_dot = np.concatenate((J_dot, J_n_dot))
-        J_e_inv = np.concatenate((get("task_inverse"), Z.T), axis=1)
-        return ExtendedTaskSpace(
-            J_e, J_e_dot, J_e_inv, -(J_e_inv @ J_e_dot @ J_e_inv), Z, Z_dot, get("singular_values"), self.m
-        )
 
     def _get(self, key: str) -> np.ndarray:
         a, b, shape = self._layout[key]

@@ -361,61 +361,6 @@ def _exp6_error(xi):
     return out
 
 
-@_jit
-def _cho_solve_vector(L, b):
-    """A^-1 b (r,) from the Cholesky factor L of A."""
-    r = b.shape[0]
-    x = b.copy()
-    for i in range(r):
-        for k in range(i):
-            x[i] -= L[i, k] * x[k]
-        x[i] /= L[i, i]
-    for i in range(r - 1, -1, -1):
-        for k in range(i + 1, r):
-            x[i] -= L[k, i] * x[k]
-        x[i] /= L[i, i]
-    return x
-
-
-@_jit
-def _null_times(LA, MZt, v):
-    """J_n v = A^-1 Z M v = A^-1 (M Z^T)^T v for the dynamic J_n (A = Z M Z^T = L L^T)."""
-    return _cho_solve_vector(LA, _mtv(MZt, v))
-
-
-@_jit
-def _null_transpose_times(LA, MZt, y):
-    """J_n^T y = M Z^T A^-1 y for the dynamic J_n."""
-    return _mv(MZt, _cho_solve_vector(LA, y))
-
-
-@_jit
-def _null_rate_times(LA, Z, Z_dot, MZt, M, M_dot, v, Jn_v):
-    """J_n_dot v = A^-1 (Y v - A_dot J_n v) with Y = Z_dot M + Z M_dot and
-    A_dot = Y Z^T + Z M Z_dot^T (as null_space.dynamically_consistent_jacobian), by products
-    with vectors only; ``Jn_v`` is J_n v."""
-    Yv = _mv(Z_dot, _mv(M, v)) + _mv(Z, _mv(M_dot, v))
-    w = _mtv(Z, Jn_v)  # Z^T J_n v
-    A_dot_u = _mv(Z_dot, _mv(M, w)) + _mv(Z, _mv(M_dot, w)) + _mtv(MZt, _mtv(Z_dot, Jn_v))
-    return _cho_solve_vector(LA, Yv - A_dot_u)
-
-
-@_jit
-def _tail_offsets(n, m):
-    """Where s, J, J_dot, J^#, Z, Z_dot, M, C and the dynamic flag start in the packed output."""
-    r = n - m
-    o_s = 6 * n + 30
-    o_J = o_s + m
-    o_Jd = o_J + m * n
-    o_Jbar = o_Jd + m * n
-    o_Z = o_Jbar + n * m
-    o_Zd = o_Z + r * n
-    o_M = o_Zd + r * n
-    o_C = o_M + n * n
-    o_dyn = o_C + n * n
-    return o_s, o_J, o_Jd, o_Jbar, o_Z, o_Zd, o_M, o_C, o_dyn
-
-
 #: Positions in the integer plan of ``_step`` (see ``pack_plan``).
 _I_N, _I_M, _I_K, _I_DYNAMIC, _I_SHAPED, _I_IMAGE, _I_PROJECTED, _I_ACTIVE, _I_OBJECTIVE, _I_LIMITED = range(10)
 _I_HEAD = 10
@@ -509,18 +454,7 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         for j in range(n):
             Z_dot[i, j] = -Z_dot[i, j]
 
-    # J_n and J_e^-1 = [J^#, Z^T] (15). The step needs J_n, J_n_dot and J_n^T only times
-    # vectors. With r = 1 (or the svd J_n = Z) the matrices cost O(n^2) and are formed; with
-    # the dynamic J_n = (Z M Z^T)^-1 Z M and r > 1 the products go by _null_times and friends,
-    # O(n^2 + r n) each after the one r n^2 product M Z^T, instead of the O(r n^2) matrices
-    # (ControlOutput forms those on demand).
-    matrices = not dynamic or r == 1
-    MZt = np.empty((n, 0))
-    LA = np.empty((0, 0))
-    M_dot = np.empty((0, 0))
-    J_n, J_n_dot = Z, Z_dot
-    if dynamic:
-        M_dot = C + C.T
+    # J_n and J_e^-1 = [J^#, Z^T] (15).
     if dynamic and r == 1:  # A = Z M Z^T is a number: J_n = Z M / A
         J_n = np.empty((1, n))
         J_n_dot = np.empty((1, n))
@@ -531,7 +465,7 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             y = 0.0
             for i in range(n):
                 zm += Z[0, i] * Ms[i, j]
-                y += Z_dot[0, i] * Ms[i, j] + Z[0, i] * M_dot[i, j]
+                y += Z_dot[0, i] * Ms[i, j] + Z[0, i] * (C[i, j] + C[j, i])
             J_n[0, j] = zm
             J_n_dot[0, j] = y
             a += zm * Z[0, j]
@@ -539,11 +473,20 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         for j in range(n):
             J_n[0, j] /= a
             J_n_dot[0, j] = (J_n_dot[0, j] - a_dot * J_n[0, j]) / a
-    elif dynamic:
-        MZt = _mmt(Ms, Z)  # M Z^T (n, r)
-        LA = _cholesky(_mm(Z, MZt))  # A = Z M Z^T
-        if LA.shape[0] != r:
-            return 0
+    if dynamic and r != 1:
+        ZM = _mm(Z, Ms)
+        A = _mmt(ZM, Z)
+        M_dot = C + C.T
+        Y = _mm(Z_dot, Ms) + _mm(Z, M_dot)
+        A_dot = _mmt(Y, Z) + _mmt(ZM, Z_dot)
+        if r > 1:
+            LA = _cholesky(A)
+            if LA.shape[0] == 0:
+                return 0
+            J_n = _cho_solve(LA, ZM)
+            J_n_dot = _cho_solve(LA, Y - _mm(A_dot, J_n))
+        else:
+            J_n, J_n_dot = ZM, Y
     if dynamic:
         MiJt = _mmt(Mi, J)  # (n, m)
         LJ = _cholesky(_mm(J, MiJt))
@@ -551,29 +494,30 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             return 0
         J_task_inv = np.ascontiguousarray(_cho_solve(LJ, np.ascontiguousarray(MiJt.T)).T)
     else:
-        J_task_inv = J_pinv
+        J_n, J_n_dot, J_task_inv = Z, Z_dot, J_pinv
 
-    # The output array: vectors, scalars, then what the extended task space is made of
-    # (output_layout): J, J_dot, J^#, Z, Z_dot, s and, for the dynamic J_n, M and C.
+    # The output array: vectors, scalars, then the extended task space (output_layout).
     o_tau, o_ue, o_vbar, o_ec, o_ee = 0, n, n + 6, n + 12, n + 18
     o_xi, o_xed, o_xed_dot, o_qd, o_dqe = n + 24, 2 * n + 24, 3 * n + 24, 4 * n + 24, 5 * n + 24
     o_sc = 6 * n + 24
-    o_s, o_J, o_Jd, o_Jbar, o_Z, o_Zd, o_M, o_C, o_dyn = _tail_offsets(n, m)
-    for i in range(m):
-        out[o_s + i] = s[i]
-        for j in range(n):
-            out[o_J + i * n + j] = J[i, j]
-            out[o_Jd + i * n + j] = J_dot[i, j]
-            out[o_Jbar + j * m + i] = J_task_inv[j, i]
+    o_s = o_sc + 6
+    o_je = o_s + m
+    J_e = out[o_je : o_je + n * n].reshape((n, n))
+    J_e_dot = out[o_je + n * n : o_je + 2 * n * n].reshape((n, n))
+    J_e_inv = out[o_je + 2 * n * n : o_je + 3 * n * n].reshape((n, n))
+    o_z = o_je + 3 * n * n  # d/dt J_e^-1 (2 n^3 multiply-adds) is left to ControlOutput, on demand
+    J_e[:m] = J
+    J_e[m:] = J_n
+    J_e_dot[:m] = J_dot
+    J_e_dot[m:] = J_n_dot
+    J_e_inv[:, :m] = J_task_inv
+    J_e_inv[:, m:] = Z.T
     for i in range(r):
         for j in range(n):
-            out[o_Z + i * n + j] = Z[i, j]
-            out[o_Zd + i * n + j] = Z_dot[i, j]
-    for i in range(n):
-        for j in range(n):
-            out[o_M + i * n + j] = Ms[i, j]
-            out[o_C + i * n + j] = C[i, j]
-    out[o_dyn] = 1.0 if dynamic else 0.0
+            out[o_z + i * n + j] = Z[i, j]
+            out[o_z + r * n + i * n + j] = Z_dot[i, j]
+    for i in range(m):
+        out[o_s + i] = s[i]
 
     # Visual errors and the outputs nu (26): g_ec = g_d^-1 g_bar.
     H_ec = _mm(H_d_inv, H_bar)
@@ -658,17 +602,15 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         xed[i] = a0
         xed_dot[i] = a1
     if active and r > 0:
-        if projected:  # K_2nd Z h
-            Dh, Dh_rate = _mv(Z, h), _mv(Z_dot, h) + _mv(Z, h_dot)
-        elif matrices:  # (18): K_2nd J_n h and its rate J_n_dot h + J_n h_dot
-            Dh, Dh_rate = _mv(J_n, h), _mv(J_n_dot, h) + _mv(J_n, h_dot)
-        else:
-            Jn_h = _null_times(LA, MZt, h)
-            Dh = Jn_h
-            Dh_rate = _null_rate_times(LA, Z, Z_dot, MZt, Ms, M_dot, h, Jn_h) + _null_times(LA, MZt, h_dot)
+        D, D_dot = (Z, Z_dot) if projected else (J_n, J_n_dot)
         for i in range(r):
-            xed[m + i] = k2 * Dh[i]
-            xed_dot[m + i] = k2 * Dh_rate[i]
+            a0 = 0.0
+            a1 = 0.0
+            for j in range(n):
+                a0 += D[i, j] * h[j]
+                a1 += D_dot[i, j] * h[j] + D[i, j] * h_dot[j]
+            xed[m + i] = k2 * a0
+            xed_dot[m + i] = k2 * a1
     else:
         for i in range(m, n):
             xed[i] = 0.0
@@ -676,45 +618,22 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
     qd_dot = out[o_qd : o_qd + n]
     xi = out[o_xi : o_xi + n]
     dq_err = out[o_dqe : o_dqe + n]
-    # q_d_dot = J_e^-1 x_ed_dot = J^# u_d + Z^T xnd_dot; xi_e = J_e dq - x_ed_dot.
     for i in range(n):
-        acc = 0.0
-        for j in range(m):
-            acc += J_task_inv[i, j] * xed[j]
-        for j in range(r):
-            acc += Z[j, i] * xed[m + j]
-        qd_dot[i] = acc
-    for i in range(m):
-        acc = -xed[i]
+        a0 = 0.0
+        a2 = -xed[i]
         for j in range(n):
-            acc += J[i, j] * dq[j]
-        xi[i] = acc
-    if r > 0:
-        Jn_dq = _mv(J_n, dq) if matrices else _null_times(LA, MZt, dq)
-        for i in range(r):
-            xi[m + i] = Jn_dq[i] - xed[m + i]
+            a0 += J_e_inv[i, j] * xed[j]
+            a2 += J_e[i, j] * dq[j]
+        qd_dot[i] = a0
+        xi[i] = a2
     # q_d_ddot = d/dt (J_e^-1 x_ed_dot) = J_e^-1 (x_ed_ddot - J_e_dot q_d_dot), with (16).
     w = np.empty(n)
-    for i in range(m):
+    for i in range(n):
         acc = xed_dot[i]
         for j in range(n):
-            acc -= J_dot[i, j] * qd_dot[j]
+            acc -= J_e_dot[i, j] * qd_dot[j]
         w[i] = acc
-    if r > 0:
-        if matrices:
-            Jn_dot_qd = _mv(J_n_dot, qd_dot)
-        else:
-            Jn_dot_qd = _null_rate_times(LA, Z, Z_dot, MZt, Ms, M_dot, qd_dot, _null_times(LA, MZt, qd_dot))
-        for i in range(r):
-            w[m + i] = xed_dot[m + i] - Jn_dot_qd[i]
-    qd_ddot = np.empty(n)
-    for i in range(n):
-        acc = 0.0
-        for j in range(m):
-            acc += J_task_inv[i, j] * w[j]
-        for j in range(r):
-            acc += Z[j, i] * w[m + j]
-        qd_ddot[i] = acc
+    qd_ddot = _mv(J_e_inv, w)
     for i in range(n):
         dq_err[i] = dq[i] - qd_dot[i]
     M_dq_err = np.empty(n)
@@ -736,18 +655,12 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             tau[i] -= k_xi * M_dq_err[i]
             diss += dq_err[i] * M_dq_err[i]
         diss *= k_xi
-    else:  # tau -= J_e^T K_xi xi = J^T (K xi)_task + J_n^T (K xi)_null
-        Kx = K_xi * xi
+    else:
         for j in range(n):
-            diss += xi[j] * Kx[j]
-        for k in range(m):
+            kx = K_xi[j] * xi[j]
+            diss += xi[j] * kx
             for i in range(n):
-                tau[i] -= J[k, i] * Kx[k]
-        if r > 0:
-            Kx_n = np.ascontiguousarray(Kx[m:])
-            JnT = _mtv(J_n, Kx_n) if matrices else _null_transpose_times(LA, MZt, Kx_n)
-            for i in range(n):
-                tau[i] -= JnT[i]
+                tau[i] -= J_e[j, i] * kx
     for i in range(m):
         nc = nu_c[axes[i]]
         diss += nc * (K_c_task[i] * nc)
@@ -786,10 +699,8 @@ def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] |
     """name -> (start, stop, shape) in the packed output of one step; shape None for a float.
 
     The vectors and scalars come first (a recorder copies that head in one go), then the
-    parts of the extended task space: J_b, its rate, J^# (the task block of J_e^-1), Z, Z_dot,
-    and M and C for the dynamic J_n (``dynamic`` 1.0), from which ``ControlOutput.extended``
-    forms J_e, J_e^-1 and their rates on demand. ``null_space_velocity`` and its error are the
-    tails of x_ed_dot, xi_e.
+    extended task space (without d/dt J_e^-1, which ``ControlOutput.extended`` forms on demand).
+    ``null_space_velocity`` and its error are the tails of x_ed_dot, xi_e.
     """
     r = n - m
     items = [("torque", (n,)), ("estimator_input", (6,)), ("estimate_velocity", (6,)), ("control_error", (6,)),
@@ -797,9 +708,8 @@ def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] |
              ("desired_acceleration", (n,)), ("desired_joint_velocity", (n,)), ("joint_velocity_error", (n,)),
              ("dissipation", None), ("kinetic_storage", None), ("control_storage", None),
              ("objective_value", None), ("manipulability", None), ("condition_number", None),
-             ("singular_values", (m,)), ("task_jacobian", (m, n)), ("task_jacobian_rate", (m, n)),
-             ("task_inverse", (n, m)), ("basis", (r, n)), ("basis_rate", (r, n)), ("inertia", (n, n)),
-             ("coriolis", (n, n)), ("dynamic", None)]
+             ("singular_values", (m,)), ("jacobian", (n, n)), ("jacobian_rate", (n, n)), ("inverse", (n, n)),
+             ("basis", (r, n)), ("basis_rate", (r, n))]
     out, o = {}, 0
     for name, shape in items:
         size = 1 if shape is None else int(np.prod(shape))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _jit, _step, _tail_offsets
+from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _jit, _step
 
 __all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
 
@@ -246,7 +246,7 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     if not _step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i, packed):
         return DECLINED
     if which == 0:  # commit the basis, as the controller does at a recorded step
-        o_z = _tail_offsets(n, m)[4]
+        o_z = 6 * n + 24 + 6 + m + 3 * n * n
         for i in range(r):
             for j in range(n):
                 Zp[i, j] = packed[o_z + i * n + j]

@@ -512,13 +512,15 @@ class _Recorder:
             self.record_joints(i, q, dq)
         self.i += 1
 
-    def _derived(self, a: dict) -> dict:
-        """The recorded series that follow from the controller outputs, the poses and q."""
+    def _derived(self, a: dict, full: bool) -> dict:
+        """The recorded series that follow from the controller outputs, the poses and q
+        (views of the rows when ``full``, as in ``result``)."""
         sim, lay, head = self.sim, self.layout, self.head[: self.i]
 
         def column(name):
             start, stop, shape = lay[name]
-            return head[:, start].copy() if shape is None else head[:, start:stop].copy()
+            x = head[:, start] if shape is None else head[:, start:stop]
+            return x if full else x.copy()
 
         out = {
             "tau": column("torque"),
@@ -554,9 +556,12 @@ class _Recorder:
         return out
 
     def result(self, status: str, message: str, wall_time: float) -> Result:
-        arrays = {k: np.ascontiguousarray(v[: self.i]) for k, v in self.a.items()}
-        arrays.update(self._derived(arrays))
-        self.rows = self.head = self.a = None  # the run's rows are copied out: free them
+        # A run that filled (almost) the whole buffer keeps views of its rows (no second copy of
+        # every sample); a shorter prefix is copied out so that the buffer can be freed.
+        full = self.i >= len(self.rows) - 2
+        arrays = {k: v[: self.i] if full else np.ascontiguousarray(v[: self.i]) for k, v in self.a.items()}
+        arrays.update(self._derived(arrays, full))
+        self.rows = self.head = self.a = None
         sim = self.sim
         meta = {
             "robot": sim.robot.name,
