@@ -6,6 +6,7 @@ import numpy as np
 
 from .extended_space import ExtendedTaskSpace
 from .kernel import output_layout
+from .null_space import dynamically_consistent_jacobian
 
 __all__ = ["ControlOutput"]
 
@@ -139,6 +140,7 @@ class ControlOutput:
         packed = np.empty(lay["size"][1])
         values = dict(fields, **{name: getattr(ext, name) for name in ExtendedTaskSpace._fields if name != "m"})
         values.pop("inverse_rate")  # not stored: formed from J_e^-1 and J_e_dot when read
+        values.update(inertia=np.nan, coriolis=np.nan, rate_pending=0.0)  # the rates are all here
         missing = set(lay) - set(values) - _NOT_STORED
         if missing:
             raise TypeError(f"ControlOutput.from_fields is missing {sorted(missing)}")
@@ -156,9 +158,15 @@ class ControlOutput:
         if ext is None:
             get = self._get
             J_e_inv, J_e_dot = get("inverse"), get("jacobian_rate")
+            Z, Z_dot = get("basis"), get("basis_rate")
+            if self.packed[self._layout["rate_pending"][0]] == 1.0:
+                # The step left the rows of J_n_dot out (dynamic J_n, r > 1): form them here.
+                C = get("coriolis")
+                J_e_dot = J_e_dot.copy()
+                J_e_dot[self.m :] = dynamically_consistent_jacobian(Z, Z_dot, get("inertia"), C + C.T)[1]
             ext = self._extended = ExtendedTaskSpace(
                 get("jacobian"), J_e_dot, J_e_inv, -(J_e_inv @ J_e_dot @ J_e_inv),  # (16)
-                get("basis"), get("basis_rate"), get("singular_values"), self.m,
+                Z, Z_dot, get("singular_values"), self.m,
             )
         return ext
 

@@ -361,6 +361,18 @@ def _exp6_error(xi):
     return out
 
 
+@_jit
+def _null_rate_times(LA, Z, Z_dot, ZM, M, M_dot, v, Jn_v):
+    """J_n_dot v for the dynamic J_n = A^-1 Z M (A = Z M Z^T = L L^T) by products with vectors:
+    A^-1 (Y v - A_dot J_n v), Y = Z_dot M + Z M_dot, A_dot = Y Z^T + Z M Z_dot^T, as in
+    null_space.dynamically_consistent_jacobian; ``Jn_v`` is J_n v."""
+    Yv = _mv(Z_dot, _mv(M, v)) + _mv(Z, _mv(M_dot, v))
+    w = _mtv(Z, Jn_v)  # Z^T J_n v
+    A_dot_u = _mv(Z_dot, _mv(M, w)) + _mv(Z, _mv(M_dot, w)) + _mv(ZM, _mtv(Z_dot, Jn_v))
+    rhs = Yv - A_dot_u
+    return _cho_solve(LA, rhs.reshape((rhs.shape[0], 1)))[:, 0]
+
+
 #: Positions in the integer plan of ``_step`` (see ``pack_plan``).
 _I_N, _I_M, _I_K, _I_DYNAMIC, _I_SHAPED, _I_IMAGE, _I_PROJECTED, _I_ACTIVE, _I_OBJECTIVE, _I_LIMITED = range(10)
 _I_HEAD = 10
@@ -473,20 +485,24 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         for j in range(n):
             J_n[0, j] /= a
             J_n_dot[0, j] = (J_n_dot[0, j] - a_dot * J_n[0, j]) / a
-    if dynamic and r != 1:
+    # With r > 1 the matrix J_n_dot would cost O(r n^2) four times over; the step needs it
+    # only times q_d_dot (and grad H for the paper's direction), which _null_rate_times gives
+    # in O(n^2 + r n). Its rows of J_e_dot are then formed by ControlOutput on demand, from M
+    # and C stored with the output ("rate_pending").
+    lazy_rate = dynamic and r > 1
+    ZM = np.empty((0, n))
+    LA = np.empty((0, 0))
+    M_dot = np.empty((0, 0))
+    if dynamic and r == 0:
+        J_n, J_n_dot = np.empty((0, n)), np.empty((0, n))
+    if lazy_rate:
         ZM = _mm(Z, Ms)
-        A = _mmt(ZM, Z)
+        LA = _cholesky(_mmt(ZM, Z))  # A = Z M Z^T
+        if LA.shape[0] == 0:
+            return 0
         M_dot = C + C.T
-        Y = _mm(Z_dot, Ms) + _mm(Z, M_dot)
-        A_dot = _mmt(Y, Z) + _mmt(ZM, Z_dot)
-        if r > 1:
-            LA = _cholesky(A)
-            if LA.shape[0] == 0:
-                return 0
-            J_n = _cho_solve(LA, ZM)
-            J_n_dot = _cho_solve(LA, Y - _mm(A_dot, J_n))
-        else:
-            J_n, J_n_dot = ZM, Y
+        J_n = _cho_solve(LA, ZM)
+        J_n_dot = np.zeros((r, n))  # not formed (see above)
     if dynamic:
         MiJt = _mmt(Mi, J)  # (n, m)
         LJ = _cholesky(_mm(J, MiJt))
@@ -518,6 +534,14 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
             out[o_z + r * n + i * n + j] = Z_dot[i, j]
     for i in range(m):
         out[o_s + i] = s[i]
+    o_pending = o_z + 2 * r * n + 2 * n * n
+    out[o_pending] = 1.0 if lazy_rate else 0.0
+    if lazy_rate:
+        o_M = o_z + 2 * r * n
+        for i in range(n):
+            for j in range(n):
+                out[o_M + i * n + j] = Ms[i, j]
+                out[o_M + n * n + i * n + j] = C[i, j]
 
     # Visual errors and the outputs nu (26): g_ec = g_d^-1 g_bar.
     H_ec = _mm(H_d_inv, H_bar)
@@ -611,6 +635,10 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
                 a1 += D_dot[i, j] * h[j] + D[i, j] * h_dot[j]
             xed[m + i] = k2 * a0
             xed_dot[m + i] = k2 * a1
+        if lazy_rate and not projected:  # add J_n_dot h, not in the zero rows of J_n_dot
+            Jn_dot_h = _null_rate_times(LA, Z, Z_dot, ZM, Ms, M_dot, h, _mv(J_n, h))
+            for i in range(r):
+                xed_dot[m + i] += k2 * Jn_dot_h[i]
     else:
         for i in range(m, n):
             xed[i] = 0.0
@@ -633,6 +661,10 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
         for j in range(n):
             acc -= J_e_dot[i, j] * qd_dot[j]
         w[i] = acc
+    if lazy_rate:  # the rows of J_n_dot, as products
+        Jn_dot_qd = _null_rate_times(LA, Z, Z_dot, ZM, Ms, M_dot, qd_dot, _mv(J_n, qd_dot))
+        for i in range(r):
+            w[m + i] -= Jn_dot_qd[i]
     qd_ddot = _mv(J_e_inv, w)
     for i in range(n):
         dq_err[i] = dq[i] - qd_dot[i]
@@ -709,7 +741,8 @@ def output_layout(n: int, m: int) -> dict[str, tuple[int, int, tuple[int, ...] |
              ("dissipation", None), ("kinetic_storage", None), ("control_storage", None),
              ("objective_value", None), ("manipulability", None), ("condition_number", None),
              ("singular_values", (m,)), ("jacobian", (n, n)), ("jacobian_rate", (n, n)), ("inverse", (n, n)),
-             ("basis", (r, n)), ("basis_rate", (r, n))]
+             ("basis", (r, n)), ("basis_rate", (r, n)), ("inertia", (n, n)), ("coriolis", (n, n)),
+             ("rate_pending", None)]
     out, o = {}, 0
     for name, shape in items:
         size = 1 if shape is None else int(np.prod(shape))
