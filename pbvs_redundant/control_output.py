@@ -24,6 +24,32 @@ def layout(n: int, m: int) -> dict:
     return found
 
 
+_PACKINGS: dict[tuple[int, int], tuple[list, dict]] = {}
+
+
+def _packing(n: int, m: int) -> tuple[list, dict]:
+    """(stored names in layout order, constant parts) for ``ControlOutput.from_fields``: the
+    parts the compiled step stores only when it leaves J_n_dot out are NaN, ``rate_pending`` 0."""
+    key = (n, m)
+    found = _PACKINGS.get(key)
+    if found is None:
+        lay = layout(n, m)
+        order = []  # array names, and tuples of consecutive scalar names (packed by one np.array)
+        for name, (_, _, shape) in sorted(lay.items(), key=lambda item: item[1][0]):
+            if name in _NOT_STORED:
+                continue
+            if shape is None and name != "rate_pending":
+                if order and isinstance(order[-1], tuple):
+                    order[-1] += (name,)
+                else:
+                    order.append((name,))
+            else:
+                order.append(name)
+        fill = {"inertia": np.full(n * n, np.nan), "coriolis": np.full(n * n, np.nan), "rate_pending": np.zeros(1)}
+        found = _PACKINGS[key] = (order, fill)
+    return found
+
+
 class _Field:
     """An attribute read from the packed array: a view for arrays, a float for scalars."""
 
@@ -136,19 +162,18 @@ class ControlOutput:
         """
         ext: ExtendedTaskSpace = fields.pop("extended")
         n, m = ext.jacobian.shape[0], ext.m
-        lay = layout(n, m)
-        packed = np.empty(lay["size"][1])
         values = dict(fields, **{name: getattr(ext, name) for name in ExtendedTaskSpace._fields if name != "m"})
-        values.pop("inverse_rate")  # not stored: formed from J_e^-1 and J_e_dot when read
-        values.update(inertia=np.nan, coriolis=np.nan, rate_pending=0.0)  # the rates are all here
-        missing = set(lay) - set(values) - _NOT_STORED
-        if missing:
-            raise TypeError(f"ControlOutput.from_fields is missing {sorted(missing)}")
-        for name, (a, b, _) in lay.items():
-            if name in _NOT_STORED:
-                continue
-            packed[a:b] = np.ravel(values[name])
-        out = cls(packed, n, m)
+        order, fill = _packing(n, m)
+        try:
+            parts = [
+                fill[entry] if entry in fill
+                else np.array([values[name] for name in entry], dtype=float) if isinstance(entry, tuple)
+                else np.asarray(values[entry], dtype=float).reshape(-1)
+                for entry in order
+            ]
+        except KeyError as exc:
+            raise TypeError(f"ControlOutput.from_fields is missing {exc.args[0]!r}") from None
+        out = cls(np.concatenate(parts), n, m)
         out._extended = ext
         return out
 
