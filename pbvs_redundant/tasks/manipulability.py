@@ -13,6 +13,14 @@ def manipulability(J: np.ndarray) -> float:
     return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
 
+_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products (k, 3) of a, b (k, 3); numpy.cross costs ~30 us a call here."""
+    return a[:, _NEXT] * b[:, _AFTER] - a[:, _AFTER] * b[:, _NEXT]
+
+
 def manipulability_gradient(J6: np.ndarray, axes: np.ndarray, same_joint: np.ndarray | None = None) -> np.ndarray:
     """grad w (n,) for the LOCAL frame Jacobian J6 (6, n) restricted to ``axes``.
 
@@ -31,8 +39,8 @@ def manipulability_gradient(J6: np.ndarray, axes: np.ndarray, same_joint: np.nda
     V, W = J6[:3], J6[3:]
     Qv, Qw = Q[:, :3].T, Q[:, 3:].T
     # (J_j x J_k) . Q_j = A_j . v_k + B_j . w_k with A = Qv x w_j, B = Qv x v_j + Qw x w_j
-    A = np.cross(Qv.T, W.T)
-    B = np.cross(Qv.T, V.T) + np.cross(Qw.T, W.T)
+    A = _cross_rows(Qv.T, W.T)
+    B = _cross_rows(Qv.T, V.T) + _cross_rows(Qw.T, W.T)
     T = A @ V + B @ W
     T = np.triu(T, 1)
     if same_joint is not None:
