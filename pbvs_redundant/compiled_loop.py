@@ -152,7 +152,7 @@ def run_compiled(sim, rec, bar):
                         recorded = int(ints[REC])
                         joints[recorded - 1] = robot.joint_origins()  # still the pass of this stage
                     if packed[cond_at] > warn_above and not rec.warnings:
-                        sim._warn_singularity(rec, step * h, float(packed[cond_at]))
+                        sim._warn_singularity(rec, step * h, float(packed[cond_at]), stacklevel=4)
                 if code == LAST:
                     break
                 if code != OK:

@@ -385,13 +385,15 @@ class Simulation:
         result = rec.result(status, message, wall)
         return finish(result, status, message, error)
 
-    def _warn_singularity(self, rec, t: float, condition_number: float) -> None:
+    def _warn_singularity(self, rec, t: float, condition_number: float, stacklevel: int = 3) -> None:
+        """Warn once per run (SingularityWarning, kept in the result's warnings); ``stacklevel``
+        points the warning at the caller of ``run``."""
         note = (
             f"near a singularity at t = {t:.4f} s: cond(J_b) = {condition_number:.3g} "
             f"(warning above {self.condition_warning:g}, stop above {self.controller.condition_limit:g})"
         )
         rec.warnings.append(note)
-        warnings.warn(note, SingularityWarning, stacklevel=4)
+        warnings.warn(note, SingularityWarning, stacklevel=stacklevel)
 
     def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
         if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):
