@@ -201,7 +201,9 @@ class PassivityController:
         kind, data, q_index, v_index = form if form is not None else (OBJECTIVE_GIVEN, (), (), ())
         self._kernel_image = image
         self._kernel_objective = kind
-        self._python_value = objective is not None and not self._active and kind == OBJECTIVE_GIVEN
+        #: An objective the kernel cannot evaluate: Python evaluates it and hands in H (h, dh/dt).
+        self._python_objective = objective is not None and kind == OBJECTIVE_GIVEN
+        self._python_value = self._python_objective and not self._active
         w_pc, w_rc = (float(x) for x in gains.control_weight)
         flags = (self.null_space == "dynamic", gains.inertia_shaped, image,
                  self.secondary_direction == "projected", self._active)
@@ -215,13 +217,16 @@ class PassivityController:
         self._given[-1] = np.nan
         self._no_features = np.zeros((0, 2))
         self._out_size = ControlOutput.size(n, robot.m)
-        # What step() needs when the kernel can take the whole step (no Python objective).
+        # What a kernel call needs: (step, plan_f, plan_i, output size, layout, basis slice and
+        # shape); step() uses it when the kernel can take the whole step (no Python objective).
         kernel = _kernel() if self.use_kernel else None
-        self._fast = None
-        if kernel is not None and not (self._active and kind == kernel.OBJECTIVE_GIVEN):
+        self._fast = self._kernel_call = None
+        if kernel is not None:
             lay = ControlOutput.layout(n, robot.m)
             a, b, shape = lay["basis"]
-            self._fast = (kernel.controller_step, self._plan[0], self._plan[1], self._out_size, lay, slice(a, b), shape)
+            self._kernel_call = (kernel.controller_step, *self._plan, lay, slice(a, b), shape)
+            if not (self._active and kind == OBJECTIVE_GIVEN):
+                self._fast = self._kernel_call
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
@@ -259,30 +264,16 @@ class PassivityController:
             if callable(measurement):
                 measurement = measurement(state.camera_pose)
             return self.compute(state, measurement, object_pose_estimate, commit)
-        kernel_step, plan_f, plan_i, size, lay, basis, basis_shape = fast
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
             measurement = measurement(camera_pose)
-        given = self._given
-        if self._kernel_image:
-            features = measurement
-            if type(features) is not np.ndarray or features.dtype != np.float64 or features.ndim != 2:
-                features = np.asarray(features, dtype=float).reshape(-1, 2)
-        else:
-            features = self._no_features
-            given[:6] = self.estimator.estimation_error(measurement, object_pose_estimate)
-        if self._python_value:  # an idle objective the kernel cannot evaluate: H is still recorded
-            given[-1] = self.objective.value(robot.update(q, dq))
-        packed = np.empty(size)
         M, M_inv, C, g = robot.dynamics_views
-        if not kernel_step(
-            M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self._svd_start,
-            object_pose_estimate.homogeneous, features, given, plan_f, plan_i, packed,
-        ):  # a step the numpy code must decide (it raises where it should)
+        out = self._run_kernel(fast, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, object_pose_estimate, None)
+        if out is None:  # a step the numpy code must decide (it raises where it should)
             return self.compute(robot.update(q, dq), measurement, object_pose_estimate, commit)
         if commit:
-            self._previous_basis = packed[basis].reshape(basis_shape)
-        return ControlOutput.wrap(packed, robot.n, robot.m, lay)
+            self._previous_basis = out.packed[fast[4]].reshape(fast[5])
+        return out
 
     def compute(
         self,
@@ -413,8 +404,10 @@ class PassivityController:
             return None
         # The kernel is compiled for Pinocchio's column-major arrays; M and M^-1 are symmetric.
         M, M_inv, C = state.M, state.M_inv, state.C
+        if self._plan is None:
+            self._prepare()
         out = self._run_kernel(
-            kernel, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
+            self._kernel_call, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
             np.asfortranarray(C), state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
             state.q, state.dq, measurement, g_bar, state,
         )
@@ -422,10 +415,13 @@ class PassivityController:
             self._previous_basis = out._get("basis")
         return out
 
-    def _run_kernel(self, kernel, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, g_bar, state):
-        """One call of ``kernel.controller_step``; None when it declines."""
-        if self._plan is None:
-            self._prepare()
+    def _run_kernel(self, call, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, g_bar, state):
+        """One call of the compiled step (``call`` is ``_kernel_call``); None when it declines.
+
+        ``state`` is the robot update when the caller has one; an objective the kernel cannot
+        evaluate is then evaluated on it (or on a new update at (q, dq)).
+        """
+        kernel_step, plan_f, plan_i, lay = call[:4]
         given = self._given
         if self._kernel_image:
             features = measurement
@@ -434,7 +430,7 @@ class PassivityController:
         else:
             features = self._no_features
             given[:6] = self.estimator.estimation_error(measurement, g_bar)
-        if self._kernel_objective == kernel.OBJECTIVE_GIVEN and self.objective is not None:
+        if self._python_objective:
             if state is None:
                 state = self.robot.update(q, dq)
             n = self.robot.n
@@ -443,14 +439,12 @@ class PassivityController:
             else:
                 given[-1] = self.objective.value(state)
         packed = np.empty(self._out_size)
-        plan_f, plan_i = self._plan
-        if not kernel.controller_step(
+        if not kernel_step(
             M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self._svd_start, g_bar.homogeneous,
             features, given, plan_f, plan_i, packed,
         ):
             return None
-        return ControlOutput(packed, self.robot.n, self.robot.m)
-
+        return ControlOutput.wrap(packed, self.robot.n, self.robot.m, lay)
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
         """1/2 w_pe |p_ee|^2 + w_re phi(R_ee) of (27) for a (true) g_ee."""

@@ -334,10 +334,9 @@ def _image_error(features, P_h, minus_skew, lam, sign, H):
 
 
 @_jit
-def _exp6_error(xi):
-    """e(exp(xi^)) = [p; e_R(R)] (6,) of the SE(3) exponential, in closed form."""
-    vx, vy, vz, wx, wy, wz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
-    t2 = wx * wx + wy * wy + wz * wz
+def _exp_coefficients(t2):
+    """(sin t / t, (1 - cos t) / t^2, (t - sin t) / t^3) for t^2 = |w|^2: exp(w^) = I + a w^ +
+    b w^ w^ and the translation map I + b w^ + c w^ w^ of exp on SE(3)."""
     t = math.sqrt(t2)
     if t < 1e-4:  # Taylor series, exact to rounding below this angle
         a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0)
@@ -348,6 +347,14 @@ def _exp6_error(xi):
         a = st / t
         b = (1.0 - ct) / t2
         c = (t - st) / (t2 * t)
+    return a, b, c
+
+
+@_jit
+def _exp6_error(xi):
+    """e(exp(xi^)) = [p; e_R(R)] (6,) of the SE(3) exponential, in closed form."""
+    vx, vy, vz, wx, wy, wz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    a, b, c = _exp_coefficients(wx * wx + wy * wy + wz * wz)
     # p = (I + b w^ + c w^ w^) v;  R - R^T = 2 a w^ since w^ w^ is symmetric: e_R = a w.
     cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # w x v
     ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx  # w x (w x v)

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _jit, _step
+from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _exp_coefficients, _jit, _step
 
 __all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
 
@@ -75,17 +75,7 @@ SCALARS = {"dissipated": 8, "supplied": 9, "supplied_abs": 10, "V0": 11, "V": 12
 def _exp6(xi, H):
     """H = exp(xi^) (4, 4) for xi = [v; w], in closed form (Taylor series at small angles)."""
     vx, vy, vz, wx, wy, wz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
-    t2 = wx * wx + wy * wy + wz * wz
-    t = math.sqrt(t2)
-    if t < 1e-4:
-        a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0)
-        b = 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0))
-        c = (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0)) / 6.0
-    else:
-        st, ct = math.sin(t), math.cos(t)
-        a = st / t
-        b = (1.0 - ct) / t2
-        c = (t - st) / (t2 * t)
+    a, b, c = _exp_coefficients(wx * wx + wy * wy + wz * wz)
     # R = I + a w^ + b w^ w^;  p = (I + b w^ + c w^ w^) v.
     H[0, 0] = 1.0 - b * (wy * wy + wz * wz)
     H[1, 1] = 1.0 - b * (wx * wx + wz * wz)
