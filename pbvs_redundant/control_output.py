@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .extended_space import ExtendedTaskSpace
@@ -159,10 +161,15 @@ class ControlOutput:
 
         ``null_space_velocity`` and its error are the tails of ``desired_velocity`` and
         ``velocity_error`` by definition; values given for them are not stored.
+        ``manipulability`` and ``condition_number`` follow from the singular values of
+        ``extended`` unless given.
         """
         ext: ExtendedTaskSpace = fields.pop("extended")
         n, m = ext.jacobian.shape[0], ext.m
         values = dict(fields, **{name: getattr(ext, name) for name in ExtendedTaskSpace._fields if name != "m"})
+        s = ext.singular_values
+        values.setdefault("manipulability", math.prod(s.tolist()))
+        values.setdefault("condition_number", float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf)
         order, fill = _packing(n, m)
         try:
             parts = [

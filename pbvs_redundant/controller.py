@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -98,6 +97,13 @@ def visual_feedback(H_d_inv, W_c, W_e, minus_K_e, estimator, measurement, g_bar:
     u_e = minus_K_e * nu_e
     V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
     return VisualFeedback(H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar)
+
+
+def control_storage(gains: Gains, e_c: np.ndarray, trace: float) -> float:
+    """1/2 w_pc |p_ec|^2 + w_rc phi(R_ec) of (27), with trace = tr(R_ec)."""
+    w_pc, w_rc = gains.control_weight
+    p_ec = e_c[:3]
+    return 0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace))
 
 
 class PassivityController:
@@ -372,10 +378,6 @@ class PassivityController:
             + float(nu_c_task @ (self._K_c_task * nu_c_task))
             - float(nu_e @ u_e)  # nu_e^T K_e nu_e, since u_e = -K_e nu_e exactly
         )
-        w_pc, w_rc = gains.control_weight
-        p_ec = e_c[:3]
-        control_storage = 0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace))
-        s = ext.singular_values
         return ControlOutput.from_fields(
             torque=tau,
             estimator_input=u_e,
@@ -389,10 +391,8 @@ class PassivityController:
             joint_velocity_error=dq_err,
             dissipation=dissipation,
             kinetic_storage=0.5 * float(dq_err @ M_dq_err),
-            control_storage=control_storage,
+            control_storage=control_storage(gains, e_c, trace),
             objective_value=objective_value,
-            manipulability=math.prod(s.tolist()),
-            condition_number=float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"),
             extended=ext,
         )
 

@@ -27,12 +27,10 @@ energy balance to check (the simulation's runaway-energy test is off for it).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 
-from .controller import ControlOutput, visual_feedback
+from .controller import ControlOutput, control_storage, visual_feedback
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
 from .extended_space import ExtendedTaskSpace
@@ -166,8 +164,6 @@ class KinematicController:
         J_e = np.concatenate((J, Z))
         xed = np.concatenate((u_d, xnd))
         xi = J_e @ dq - xed
-        w_pc, w_rc = gains.control_weight
-        p_ec = e_c[:3]
         trace = float(H_ec[0, 0] + H_ec[1, 1] + H_ec[2, 2])
         s = dec.singular_values
         J_e_inv = np.concatenate((dec.pseudo_inverse, Z.T), axis=1)
@@ -188,10 +184,8 @@ class KinematicController:
             null_space_velocity_error=xi[m:],
             dissipation=float("nan"),
             kinetic_storage=0.5 * float(dq_err @ (state.M @ dq_err)),
-            control_storage=0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace)),
+            control_storage=control_storage(gains, e_c, trace),
             objective_value=objective_value,
-            manipulability=math.prod(s.tolist()),
-            condition_number=float(s[0] / s[-1]) if s[-1] > 0.0 else float("inf"),
             extended=ExtendedTaskSpace(J_e, zero, J_e_inv, zero, Z, np.zeros_like(Z), s, m),
         )
 
