@@ -96,8 +96,10 @@ class ControlOutput:
         objective_value: H(q) of the secondary objective (NaN without one).
         manipulability: sqrt(det(J_b J_b^T)).
         condition_number: cond(J_b), which bounds how close J_e is to singular.
-        extended: The extended task space of this step (its ``inverse_rate`` is formed when
-            first read: the step itself never needs the matrix, only its product with x_ed_dot).
+        extended: The extended task space of this step. Its ``inverse_rate`` is formed when
+            first read (the step needs only its product with x_ed_dot), and so are the J_n_dot
+            rows of ``jacobian_rate`` for the dynamic J_n with r > 1 (from M and C stored in
+            ``packed``; the step needs only J_n_dot times vectors).
     """
 
     __slots__ = ("packed", "n", "m", "_layout", "_extended")
