@@ -35,7 +35,7 @@ def applicable(sim) -> bool:
         return False
     if ctrl._plan is None:
         ctrl._prepare()
-    if ctrl._fast is None or ctrl._python_value:
+    if ctrl._fast is None or ctrl._python_objective:
         return False
     return ctrl._kernel_image or isinstance(ctrl.estimator, ExactEstimator)
 

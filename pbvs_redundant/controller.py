@@ -99,6 +99,15 @@ def visual_feedback(H_d_inv, W_c, W_e, minus_K_e, estimator, measurement, g_bar:
     return VisualFeedback(H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar)
 
 
+def step_by_update(controller, q, dq, measurement, object_pose_estimate: pin.SE3, commit: bool) -> ControlOutput:
+    """``controller.compute(robot.update(q, dq), ...)``, with ``measurement`` given or as a
+    function of the camera pose g_wc: the step of any controller that has no faster one."""
+    state = controller.robot.update(q, dq)
+    if callable(measurement):
+        measurement = measurement(state.camera_pose)
+    return controller.compute(state, measurement, object_pose_estimate, commit)
+
+
 def control_storage(gains: Gains, e_c: np.ndarray, trace: float) -> float:
     """1/2 w_pc |p_ec|^2 + w_rc phi(R_ec) of (27), with trace = tr(R_ec)."""
     w_pc, w_rc = gains.control_weight
@@ -209,7 +218,6 @@ class PassivityController:
         self._kernel_objective = kind
         #: An objective the kernel cannot evaluate: Python evaluates it and hands in H (h, dh/dt).
         self._python_objective = objective is not None and kind == OBJECTIVE_GIVEN
-        self._python_value = self._python_objective and not self._active
         w_pc, w_rc = (float(x) for x in gains.control_weight)
         flags = (self.null_space == "dynamic", gains.inertia_shaped, image,
                  self.secondary_direction == "projected", self._active)
@@ -266,10 +274,7 @@ class PassivityController:
         robot = self.robot
         fast = self._fast
         if fast is None or self._previous_basis is None:
-            state = robot.update(q, dq)
-            if callable(measurement):
-                measurement = measurement(state.camera_pose)
-            return self.compute(state, measurement, object_pose_estimate, commit)
+            return step_by_update(self, q, dq, measurement, object_pose_estimate, commit)
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
             measurement = measurement(camera_pose)
@@ -402,7 +407,8 @@ class PassivityController:
         if kernel is None:
             self.use_kernel = False
             return None
-        # The kernel is compiled for Pinocchio's column-major arrays; M and M^-1 are symmetric.
+        # The kernel is compiled for Pinocchio's column-major arrays (Robot.update keeps C so);
+        # M and M^-1 are symmetric, so their transposes serve.
         M, M_inv, C = state.M, state.M_inv, state.C
         if self._plan is None:
             self._prepare()

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .controller import ControlOutput, control_storage, visual_feedback
+from .controller import ControlOutput, control_storage, step_by_update, visual_feedback
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
 from .extended_space import ExtendedTaskSpace
@@ -115,10 +115,7 @@ class KinematicController:
     def step(self, q, dq, measurement, object_pose_estimate: pin.SE3, commit: bool = True) -> ControlOutput:
         """``compute(robot.update(q, dq), ...)``; ``measurement`` may be a function of the camera
         pose g_wc, as for ``PassivityController.step``."""
-        state = self.robot.update(q, dq)
-        if callable(measurement):
-            measurement = measurement(state.camera_pose)
-        return self.compute(state, measurement, object_pose_estimate, commit)
+        return step_by_update(self, q, dq, measurement, object_pose_estimate, commit)
 
     def compute(
         self,
@@ -180,8 +177,6 @@ class KinematicController:
             desired_acceleration=nan,
             desired_joint_velocity=qd_dot,
             joint_velocity_error=dq_err,
-            null_space_velocity=xnd,
-            null_space_velocity_error=xi[m:],
             dissipation=float("nan"),
             kinetic_storage=0.5 * float(dq_err @ (state.M @ dq_err)),
             control_storage=control_storage(gains, e_c, trace),

@@ -17,7 +17,19 @@ import math
 
 import numpy as np
 
-from .kernel import _F_HEAD, _F_LAMBDA, _F_SIGN, _I_IMAGE, _I_K, _cho_solve, _cholesky, _exp_coefficients, _jit, _step
+from .kernel import (
+    _F_HEAD,
+    _F_LAMBDA,
+    _F_SIGN,
+    _I_IMAGE,
+    _I_K,
+    _cho_solve,
+    _cholesky,
+    _exp_coefficients,
+    _forward_dynamics,
+    _jit,
+    _step,
+)
 
 __all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
 
@@ -241,23 +253,14 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
             for j in range(n):
                 Zp[i, j] = packed[o_z + i * n + j]
     # The plant: M^-1 (tau + tau_d - C dq - N), and the supply of the disturbance.
-    disturbed = sim_f[_DIST] != 0.0
-    b = np.empty(n)
+    tau = packed[:n].copy()
     supply = 0.0
-    for i in range(n):
-        acc = packed[i] - g[i]
-        if disturbed:
-            acc += tau_d[i]
+    if sim_f[_DIST] != 0.0:
+        for i in range(n):
+            tau[i] += tau_d[i]
             supply += packed[5 * n + 24 + i] * tau_d[i]  # joint_velocity_error . tau_d
-        for j in range(n):
-            acc -= C[i, j] * dq_s[j]
-        b[i] = acc
     ddq = np.empty(n)
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += (M_inv[i, j] if i <= j else M_inv[j, i]) * b[j]
-        ddq[i] = acc
+    _forward_dynamics(M_inv, C, g, dq_s, tau, ddq)
     w_pe, w_re = sim_f[_W_PE], sim_f[_W_RE]
     if sim_f[_STATIC] == 0.0:  # e_e^T W_e Ad(R_ee) V_wo, as PassivityController.estimation_supply
         lin = 0.0

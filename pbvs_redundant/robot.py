@@ -377,7 +377,7 @@ class Robot:
         # Filling __dict__ directly skips the frozen dataclass's nine guarded setattrs.
         state = object.__new__(RobotState)
         state.__dict__.update(
-            q=q, dq=dq, M=M, M_inv=M_inv, C=data.C.copy(), g=data.g.copy(),
+            q=q, dq=dq, M=M, M_inv=M_inv, C=data.C.copy(order="F"), g=data.g.copy(),
             body_jacobian_6d=J6, body_jacobian_6d_rate=J6_dot, camera_pose=camera_pose,
         )
         return state
