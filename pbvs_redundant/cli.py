@@ -75,7 +75,8 @@ def _add_run(sub) -> None:
         "--out",
         metavar="DIR",
         default="results",
-        help="parent folder of the result (default: results)",
+        help="PARENT folder: the result goes into DIR/<name>/ (<name> from the config); DIR may "
+        "exist, DIR/<name> may be absent or empty (default: results)",
     )
     _add_overrides(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
@@ -85,7 +86,7 @@ def _add_run(sub) -> None:
         "--html",
         action="store_true",
         help="also write animation.html, a self-contained meshcat animation of the run "
-        "that opens offline (needs the viz extra)",
+        "that opens offline",
     )
     _add_common(p)
     p.set_defaults(handler=_cmd_run)
@@ -116,9 +117,10 @@ def _write_html(result, experiment, path: str) -> str:
 def _check_viewer_dependency(option: str) -> None:
     import importlib.util
 
-    if importlib.util.find_spec("meshcat") is None:
+    if importlib.util.find_spec("meshcat") is None:  # a dependency of the package: a broken install
         raise InputError(
-            f"{option} needs the optional dependency meshcat: pip install 'pbvs_redundant[viz]'"
+            f"{option} needs meshcat, a dependency of pbvs_redundant that is missing from this "
+            "environment: reinstall with pip install -e '.[full]'"
         )
 
 
@@ -208,7 +210,10 @@ def _add_reproduce(sub) -> None:
         "write each run, Figs. 4-7 and report.md with the measured outcomes.",
     )
     p.add_argument(
-        "--out", metavar="DIR", default="reproduction", help="output folder (default: reproduction)"
+        "--out",
+        metavar="DIR",
+        default="reproduction",
+        help="the output folder ITSELF: it may be absent or empty (default: reproduction)",
     )
     p.add_argument(
         "--quick", action="store_true", help="shortened runs for a fast look (not the paper's)"
@@ -271,7 +276,9 @@ def _add_batch(sub) -> None:
         "Running the same command again skips finished runs and redoes the rest.",
     )
     p.add_argument("sweep", metavar="SWEEP", help="sweep YAML file")
-    p.add_argument("--out", metavar="DIR", required=True, help="batch folder (created or resumed)")
+    p.add_argument(
+        "--out", metavar="DIR", required=True, help="the batch folder ITSELF (created, or resumed if it exists)"
+    )
     p.add_argument(
         "--workers",
         type=int,
@@ -490,9 +497,35 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt(f"stopped by signal {signum}")
 
 
+def short_usage(parser: argparse.ArgumentParser | None = None) -> str:
+    """What ``pbvs-redundant`` alone prints: the commands, one line each."""
+    parser = parser or build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    width = max(len(c.dest) for c in sub._choices_actions)
+    lines = [
+        f"usage: {PROG} COMMAND [options]",
+        "",
+        parser.description,
+        "",
+        "commands:",
+        *(f"  {c.dest.ljust(width)}  {c.help}" for c in sub._choices_actions),
+        "",
+        f"'{PROG} COMMAND --help' explains one command; '{PROG} --help' lists the global options.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code. SIGTERM is handled like Ctrl-C."""
-    args = build_parser().parse_args(argv)
+    """Entry point; returns the exit code. SIGTERM is handled like Ctrl-C.
+
+    With no arguments at all it prints ``short_usage`` and returns 0.
+    """
+    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv:
+        sys.stdout.write(short_usage(parser))
+        return EXIT_OK
+    args = parser.parse_args(argv)
     debug = getattr(args, "debug", False)
     previous = None
     if threading.current_thread() is threading.main_thread():

@@ -1,11 +1,15 @@
 """Result folders on disk: written in a hidden sibling folder and renamed when complete.
 
 A folder that exists under its final name is always complete; a crash leaves only a
-``.<name>.partial-*`` sibling behind. An existing folder is replaced only with ``force``.
+``.<name>.partial-*`` sibling behind. An existing empty folder (what ``mkdir`` or
+``mktemp -d`` gives) is taken as the output; one with anything in it is replaced only with
+``force``, and that holds at the final rename too: a folder that appeared while the run went
+on is never replaced without ``force``; the new result is then kept beside it.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -44,14 +48,17 @@ class OutputExistsError(OutputError, FileExistsError):
 def check_output(final: str | os.PathLike, force: bool = False) -> str:
     """The absolute path of ``final`` if it can be written (checked before any work).
 
-    Raises OutputExistsError if it exists (and not ``force``), OutputError if it or its
-    nearest existing parent is not a writable folder.
+    An existing empty folder counts as free. Raises OutputExistsError if ``final`` holds
+    anything (and not ``force``) or is not a folder, OutputError if a path component is
+    longer than the file system allows or the nearest existing parent is not a writable
+    folder.
     """
     final = os.path.abspath(os.fspath(final))
-    if os.path.exists(final) and not force:
-        raise OutputExistsError(f"{final}: the output folder exists; use --force to replace it")
+    _check_name_lengths(final)
     if os.path.exists(final) and not os.path.isdir(final):
         raise OutputExistsError(f"{final}: exists and is not a folder")
+    if not force and not _is_free(final):
+        raise OutputExistsError(f"{final}: the output folder exists and is not empty; use --force to replace it")
     parent = os.path.dirname(final)
     while not os.path.exists(parent):
         parent = os.path.dirname(parent)
@@ -60,14 +67,54 @@ def check_output(final: str | os.PathLike, force: bool = False) -> str:
     return final
 
 
+def _is_free(path: str) -> bool:
+    """Whether nothing is at ``path``, or only an empty folder."""
+    if not os.path.lexists(path):
+        return True
+    return os.path.isdir(path) and not os.path.islink(path) and not os.listdir(path)
+
+
+def _check_name_lengths(path: str) -> None:
+    """Refuse a path the file system cannot hold, before anything is created."""
+    existing = path
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    try:
+        name_max = os.pathconf(existing, "PC_NAME_MAX")
+        path_max = os.pathconf(existing, "PC_PATH_MAX")
+    except (OSError, ValueError, AttributeError):  # not every platform or file system says
+        name_max, path_max = 255, 4096
+    for part in path.split(os.sep):
+        if len(os.fsencode(part)) > name_max:
+            raise OutputError(
+                f"{path}: the folder name {part[:40]!r}... has {len(os.fsencode(part))} bytes; "
+                f"this file system allows at most {name_max}"
+            )
+    if len(os.fsencode(path)) >= path_max:
+        raise OutputError(f"{path[:60]}...: the path has {len(os.fsencode(path))} bytes; at most {path_max - 1}")
+
+
+def _kept_name(final: str) -> str:
+    """The first free ``<final>-2``, ``<final>-3``, ... for a result that cannot take ``final``."""
+    k = 2
+    while os.path.lexists(f"{final}-{k}"):
+        k += 1
+    return f"{final}-{k}"
+
+
 @contextmanager
 def atomic_directory(final: str | os.PathLike, force: bool = False):
-    """Yield a fresh staging folder; on success it becomes ``final`` (replacing it if ``force``).
+    """Yield a fresh staging folder; on success it becomes ``final``.
 
-    On an exception the staging folder is removed and ``final`` is left as it was.
+    ``final`` may be absent or an empty folder; one that holds anything is replaced only if
+    ``force``, also when it appeared while the body ran: then the staging folder is kept as
+    ``<final>-2`` (or the next free number) and OutputExistsError says where. On an exception
+    the staging folder is removed, with the parent folders this call created, and ``final``
+    is left as it was.
     """
     final = check_output(final, force)
     parent = os.path.dirname(final)
+    created = _missing_ancestors(parent)
     os.makedirs(parent, exist_ok=True)
     staging = tempfile.mkdtemp(prefix=f".{os.path.basename(final)}.partial-", dir=parent)
     os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary folders
@@ -75,15 +122,52 @@ def atomic_directory(final: str | os.PathLike, force: bool = False):
         yield staging
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        for folder in created:  # deepest first; only if still empty
+            try:
+                os.rmdir(folder)
+            except OSError:
+                break
         raise
+    if not force:
+        _rename_no_replace(staging, final)
+        return
     old = None
-    if os.path.exists(final):
+    if os.path.lexists(final):
         old = tempfile.mkdtemp(prefix=f".{os.path.basename(final)}.old-", dir=parent)
         os.rmdir(old)
         os.replace(final, old)
     os.replace(staging, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+def _rename_no_replace(staging: str, final: str) -> None:
+    """``staging`` -> ``final`` unless something other than an empty folder is at ``final``.
+
+    rename(2) replaces an empty folder and fails on one with entries, atomically; so the
+    check and the move are one step. A refused result is kept under a visible name.
+    """
+    try:
+        os.rename(staging, final)
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+            raise
+    kept = _kept_name(final)
+    os.rename(staging, kept)
+    raise OutputExistsError(
+        f"{final}: appeared while the run went on and is not empty, so it was not replaced "
+        f"(use --force to replace it); this run's result is in {kept}"
+    )
+
+
+def _missing_ancestors(folder: str) -> list[str]:
+    """The folders up to ``folder`` that do not exist yet, deepest first."""
+    missing = []
+    while not os.path.exists(folder):
+        missing.append(folder)
+        folder = os.path.dirname(folder)
+    return missing
 
 
 def _umask() -> int:

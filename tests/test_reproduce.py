@@ -19,7 +19,9 @@ from pbvs_redundant.reproduce import DECAY_TOLERANCE, SCENARIOS, evaluate, repro
 
 @pytest.fixture(scope="module")
 def rep(tmp_path_factory):
+    # An existing empty folder (what mkdir or mktemp -d gives) is taken as the output.
     out = tmp_path_factory.mktemp("repro") / "reproduction"
+    out.mkdir()
     return reproduce(out, quick=True, run_figures=False)
 
 
@@ -120,10 +122,18 @@ def test_evaluate_detects_failures(rep):
     assert [c.passed for c in checks[:4]] == [False, False, False, False]
 
 
+def test_reproduction_fills_the_empty_folder_it_was_given(rep):
+    assert os.path.isfile(os.path.join(rep.directory, "report.md"))
+    siblings = os.listdir(os.path.dirname(rep.directory))
+    assert siblings == [os.path.basename(rep.directory)]  # no staging folder left behind
+
+
 def test_existing_output_refused_before_running(tmp_path):
     (tmp_path / "exists").mkdir()
+    (tmp_path / "exists" / "notes.txt").write_text("kept")
     with pytest.raises(OutputExistsError):
         reproduce(tmp_path / "exists", quick=True)
+    assert (tmp_path / "exists" / "notes.txt").read_text() == "kept"
 
 
 def test_scenarios_match_the_paper():
