@@ -49,7 +49,7 @@ import pinocchio as pin  # noqa: E402
 from . import compiled_loop, kernel  # noqa: E402
 from .camera import PinholeCamera  # noqa: E402
 from .chains import planar_chain_urdf, spatial_chain_urdf  # noqa: E402
-from .controller import PassivityController  # noqa: E402
+from .controller import PassivityController, checked_measurement, checked_state  # noqa: E402
 from .estimator import ImageEstimator  # noqa: E402
 from .gains import Gains  # noqa: E402
 from .obstacles import Wall  # noqa: E402
@@ -193,6 +193,13 @@ def step_numpy(case: Case):
     """The same step by the numpy code (the fallback without numba), on a twin controller
     (switching ``use_kernel`` back and forth would re-prepare the constants at every call)."""
     return case.numpy_controller.step(case.q, case.dq, case.features, case.estimate)
+
+
+def input_checks(case: Case) -> None:
+    """The checks of shapes and types that ``step`` makes on every call, alone (the kernel's
+    finiteness test on q, dq, the features and g_bar is inside the step's timing)."""
+    checked_state(case.robot, case.q, case.dq)
+    checked_measurement(case.controller.estimator, case.features, case.estimate)
 
 
 def pinocchio_floor(case: Case) -> None:
@@ -377,6 +384,7 @@ def bench_steps(quick: bool) -> list[dict]:
                 "step": lambda c=case: step(c),
                 "numpy": lambda c=case: step_numpy(c),
                 "reference": lambda c=case, b=basis: reference_step(c, b),
+                "checks": lambda c=case: input_checks(c),
             }
             t = _time_interleaved(functions, batches, per_batch)
             rows.append(
@@ -399,6 +407,8 @@ def bench_steps(quick: bool) -> list[dict]:
                     "step_over_floor": t["step"]["median_us"] / t["floor"]["median_us"],
                     "step_over_floor_best_batches": t["step"]["min_us"] / t["floor"]["min_us"],
                     "reference_over_step": t["reference"]["median_us"] / t["step"]["median_us"],
+                    "input_checks_us": t["checks"]["median_us"],
+                    "input_checks_share": t["checks"]["median_us"] / t["step"]["median_us"],
                 }
             )
     return rows
@@ -670,6 +680,14 @@ def markdown(results: dict) -> str:
     lines.append(f"Compiled kernel used: {all(r['compiled'] for r in results['steps'])}. Objective: "
                  f"{results['steps'][0]['objective']} (K_2nd = 1); estimator: linearized image estimate "
                  "from 4 points; the basis is committed at every step as in a running loop.")
+    checks = results["steps"]
+    lines.append("")
+    lines.append(
+        "Input checks inside the step (shapes and types of q, dq, the features and g_bar, timed alone): "
+        + ", ".join(f"{r['case']} {_fmt(r['input_checks_us'], 2)} us ({100 * r['input_checks_share']:.1f} %)"
+                    for r in checks)
+        + " of the step; the finiteness test runs inside the compiled call."
+    )
     lines += [
         "",
         "## Simulation speed (RK4, controller at every stage, every step recorded)",

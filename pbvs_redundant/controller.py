@@ -9,7 +9,7 @@ import pinocchio as pin
 
 from .control_output import ControlOutput
 from .estimator import ExactEstimator, ImageEstimator
-from .exceptions import ModelError
+from .exceptions import CameraError, ModelError, NonFiniteError, StateError
 from .extended_space import extended_task_space
 from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
@@ -99,9 +99,74 @@ def visual_feedback(H_d_inv, W_c, W_e, minus_K_e, estimator, measurement, g_bar:
     return VisualFeedback(H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar)
 
 
+def checked_state(robot: Robot, q, dq) -> tuple[np.ndarray, np.ndarray]:
+    """(q, dq) as float arrays of sizes (nq,), (nv,), or StateError; finiteness is not checked
+    here (the compiled step declines non-finite input, ``check_finite`` names it)."""
+    if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (robot.nq,):
+        q = robot.check_configuration(q)
+    if type(dq) is not np.ndarray or dq.dtype != np.float64 or dq.shape != (robot.nv,):
+        dq = robot.check_velocity(dq)
+    return q, dq
+
+
+def checked_measurement(estimator, measurement, object_pose_estimate):
+    """The measurement as the estimator reads it, or a CameraError / StateError that says what
+    was expected: image features (k, 2) [x, y] rows, or g_co as a ``pinocchio.SE3``; the
+    estimate g_bar_co a ``pinocchio.SE3``."""
+    if type(object_pose_estimate) is not pin.SE3:
+        raise StateError(
+            "the estimate g_bar_co must be a pinocchio.SE3, got "
+            f"{type(object_pose_estimate).__name__}" + _homogeneous_hint(object_pose_estimate)
+        )
+    if isinstance(estimator, ImageEstimator):
+        k = len(estimator.points)
+        if type(measurement) is np.ndarray and measurement.dtype == np.float64 and measurement.shape == (k, 2):
+            return measurement
+        try:
+            features = np.asarray(measurement, dtype=float)
+        except (TypeError, ValueError):
+            raise CameraError(
+                f"features must be an array ({k}, 2) of image coordinates [x, y], one row per feature "
+                f"point, got {type(measurement).__name__}"
+            ) from None
+        if features.shape != (k, 2):
+            hint = " (transposed? one row [x, y] per point)" if features.shape == (2, k) else ""
+            raise CameraError(
+                f"features must have shape ({k}, 2), one row [x, y] per feature point of the target, "
+                f"got shape {features.shape}{hint}"
+            )
+        return features
+    if type(measurement) is not pin.SE3:
+        raise CameraError(
+            f"the exact estimator measures g_co as a pinocchio.SE3, got {type(measurement).__name__}"
+            + _homogeneous_hint(measurement)
+        )
+    return measurement
+
+
+def _homogeneous_hint(value) -> str:
+    if isinstance(value, np.ndarray) and value.shape == (4, 4):
+        return "; for a 4x4 homogeneous matrix H pass pinocchio.SE3(H)"
+    return ""
+
+
+def check_finite(q: np.ndarray, dq: np.ndarray, measurement, object_pose_estimate: pin.SE3) -> None:
+    """Raise NonFiniteError naming the first input with NaN or inf."""
+    features = measurement.homogeneous if type(measurement) is pin.SE3 else measurement
+    for name, value in (
+        ("q", q),
+        ("dq", dq),
+        ("the measurement (features or g_co)", features),
+        ("the estimate g_bar_co", object_pose_estimate.homogeneous),
+    ):
+        if not np.all(np.isfinite(value)):
+            raise NonFiniteError(f"{name} has non-finite entries: {np.asarray(value).tolist()}")
+
+
 def step_by_update(controller, q, dq, measurement, object_pose_estimate: pin.SE3, commit: bool) -> ControlOutput:
     """``controller.compute(robot.update(q, dq), ...)``, with ``measurement`` given or as a
     function of the camera pose g_wc: the step of any controller that has no faster one."""
+    q, dq = checked_state(controller.robot, q, dq)
     state = controller.robot.update(q, dq)
     if callable(measurement):
         measurement = measurement(state.camera_pose)
@@ -272,12 +337,14 @@ class PassivityController:
         if self._plan is None:
             self._prepare()
         robot = self.robot
+        q, dq = checked_state(robot, q, dq)
         fast = self._fast
         if fast is None or self._previous_basis is None:
             return step_by_update(self, q, dq, measurement, object_pose_estimate, commit)
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
             measurement = measurement(camera_pose)
+        measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
         M, M_inv, C, g = robot.dynamics_views
         out = self._run_kernel(fast, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, object_pose_estimate, None)
         if out is None:  # a step the numpy code must decide (it raises where it should)
@@ -304,10 +371,12 @@ class PassivityController:
         """
         if self._plan is None:
             self._prepare()
+        measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
         if self.use_kernel and self._previous_basis is not None:
             out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
             if out is not None:
                 return out
+        check_finite(state.q, state.dq, measurement, object_pose_estimate)
         robot, gains = self.robot, self.gains
         m, r = robot.m, robot.r
         M, dq = state.M, state.dq
@@ -430,9 +499,7 @@ class PassivityController:
         kernel_step, plan_f, plan_i, lay = call[:4]
         given = self._given
         if self._kernel_image:
-            features = measurement
-            if type(features) is not np.ndarray or features.dtype != np.float64 or features.ndim != 2:
-                features = np.asarray(features, dtype=float).reshape(-1, 2)
+            features = measurement  # checked_measurement made it (k, 2) float
         else:
             features = self._no_features
             given[:6] = self.estimator.estimation_error(measurement, g_bar)

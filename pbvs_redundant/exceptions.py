@@ -15,6 +15,11 @@ class StateError(PbvsError, ValueError):
     """A joint configuration or velocity of the wrong size or with non-finite entries."""
 
 
+class NonFiniteError(StateError, FloatingPointError):
+    """NaN or inf in a controller input (q, dq, the features or g_bar); a simulation that meets
+    one stops as diverged."""
+
+
 class GainError(PbvsError, ValueError):
     """A gain or weight that is not positive definite or has the wrong shape."""
 

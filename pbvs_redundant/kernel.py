@@ -391,14 +391,32 @@ OBJECTIVE_GIVEN, OBJECTIVE_POSTURE, OBJECTIVE_JOINT_LIMITS = 0, 2, 3
 
 
 @_jit
+def _finite_vector(x):
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True
+
+
+@_jit
+def _finite_matrix(A):
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not np.isfinite(A[i, j]):
+                return False
+    return True
+
+
+@_jit
 def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, given, plan_f, plan_i, out):
     """One controller evaluation written into ``out`` (layout ``output_layout``); 1 if done.
 
     ``svd_start`` (m, m) is the first guess of J_b's left singular vectors; the step
     overwrites it with this step's (see ``_jacobi_svd``).
 
-    0 (nothing written that counts) leaves the step to the numpy code: cond(J_b) past the
-    guard, a basis turned too far to align, or a factorisation that failed.
+    0 (nothing written that counts) leaves the step to the numpy code: NaN or inf in q, dq,
+    the features or g_bar (the numpy code names it), cond(J_b) past the guard, a basis
+    turned too far to align, or a factorisation that failed.
 
     M and M_inv are read from their upper triangles only (Pinocchio fills only the upper
     triangle of M^-1), so Pinocchio's own arrays can be passed as they are. ``given`` is
@@ -406,6 +424,8 @@ def _step(M, M_inv, C, g, J6, J6_dot, q, dq, Zp, svd_start, H_bar, features, giv
     objective evaluated in Python. ``plan_f`` and ``plan_i`` are the constants ``pack_plan``
     lays out: gains, g_d^-1, the feature points, the task axes, the objective's data.
     """
+    if not (_finite_vector(q) and _finite_vector(dq) and _finite_matrix(features) and _finite_matrix(H_bar)):
+        return 0
     n, m, k = plan_i[_I_N], plan_i[_I_M], plan_i[_I_K]
     r = n - m
     dynamic, shaped, image = plan_i[_I_DYNAMIC] != 0, plan_i[_I_SHAPED] != 0, plan_i[_I_IMAGE] != 0

@@ -30,7 +30,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .controller import ControlOutput, control_storage, step_by_update, visual_feedback
+from .controller import (
+    ControlOutput,
+    check_finite,
+    checked_measurement,
+    control_storage,
+    step_by_update,
+    visual_feedback,
+)
 from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import ModelError
 from .extended_space import ExtendedTaskSpace
@@ -128,6 +135,8 @@ class KinematicController:
 
         Args: as ``PassivityController.compute``.
         """
+        measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
+        check_finite(state.q, state.dq, measurement, object_pose_estimate)
         robot, gains = self.robot, self.gains
         m, axes = robot.m, robot.axes
         dq, J6 = state.dq, state.body_jacobian_6d
