@@ -87,7 +87,7 @@ def test_html_without_meshcat_is_an_input_error(tmp_path, capsys, monkeypatch):
         importlib.util, "find_spec", lambda name, *a: None if name == "meshcat" else real(name, *a)
     )
     code, _, err = run_cli(capsys, "run", SIM1, "--out", str(tmp_path), "--html", "--quiet")
-    assert code == 2 and "pip install 'pbvs_redundant[viz]'" in err
+    assert code == 2 and "a dependency of pbvs_redundant" in err and "pip install -e '.[full]'" in err
     assert os.listdir(tmp_path) == []
 
 

@@ -28,7 +28,7 @@ import pytest
 import pbvs_redundant as pb
 
 pytest.importorskip(
-    "meshcat", reason="the meshcat viewer needs the viz extra: pip install 'pbvs_redundant[viz]'"
+    "meshcat", reason="meshcat, a dependency of pbvs_redundant, is missing: pip install -e '.[full]'"
 )
 
 from pbvs_redundant.visualization import (  # noqa: E402

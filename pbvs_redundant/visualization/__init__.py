@@ -1,10 +1,10 @@
-"""Views of a run: a meshcat 3D scene and animation (extra ``viz``) and image-plane figures.
+"""Views of a run: a meshcat 3D scene and animation, and image-plane figures.
 
 ``SceneViewer`` draws the arm, its camera and frustum, the target with its feature points,
 the estimate as a ghost, the reference g_d, walls and the camera path; ``export_html``
 writes a run as a self-contained ``animation.html``; ``serve_result`` serves it on
-127.0.0.1. meshcat is imported only when a viewer is made (``pip install
-'pbvs_redundant[viz]'``); matplotlib only when a figure is drawn.
+127.0.0.1. meshcat is imported only when a viewer is made; matplotlib only when a figure
+is drawn.
 """
 
 from .image_plane import plot_feature_trajectories, plot_image_plane
