@@ -11,7 +11,7 @@ no visual model), ``camera`` (axes, frustum, reference marker), ``target`` (a pl
 its feature points), ``estimate`` (a translucent ghost of the target), ``obstacles``
 (walls as thin boxes) and ``camera_path`` (a line).
 
-meshcat is optional (``pip install 'pbvs_redundant[viz]'``) and imported on first use.
+meshcat (a dependency of the package) is imported on first use.
 Servers started here listen on a loopback address only.
 """
 
@@ -113,8 +113,8 @@ def _meshcat():
         import meshcat.geometry
     except ImportError as exc:
         raise ViewerDependencyError(
-            "the meshcat viewer needs the optional dependency meshcat: "
-            "pip install 'pbvs_redundant[viz]'"
+            "the meshcat viewer needs meshcat, a dependency of pbvs_redundant missing from this "
+            "environment: reinstall with pip install -e '.[full]'"
         ) from exc
     return meshcat
 
