@@ -39,7 +39,7 @@ set:
 sweep:
   zip:
     - target.motion.time_scale: [1, 2, 4, 8, 16, 32]
-      simulation.duration: [5.0, 2.5, 1.25, 0.625, 0.3125, 0.15625]   # = 5 s / time_scale
+      simulation.duration: [5.0, 2.5, 1.25, 0.625, 0.312, 0.156]   # = 5 s / time_scale, in whole 1 ms steps
     - controller.type: [passivity, kinematic_pbvs, kinematic_pbvs, kinematic_pbvs]
       controller.K_d: [50, 20, 50, 200]   # [1/s]; not used by the passivity-based law
 summary:

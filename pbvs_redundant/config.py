@@ -1,9 +1,10 @@
 """One experiment as a YAML file: a validated schema, defaults, overrides and dumping.
 
-``load_config(path)`` reads a file with ``yaml.safe_load``, applies ``--set``-style
-overrides, and returns a plain dict (``ExperimentConfig``) with every default filled in
-and every path made absolute. Validation is idempotent: a loaded config validates to
-itself, so it can be passed around, dumped (``config.resolved.yaml``) and validated again.
+``load_config(path)`` reads a file with ``parse_yaml`` (PyYAML's safe loader; a key
+given twice is an error), applies ``--set``-style overrides, and returns a plain dict
+(``ExperimentConfig``) with every default filled in and every path made absolute.
+Validation is idempotent: a loaded config validates to itself, so it can be passed
+around, dumped (``config.resolved.yaml``) and validated again.
 
 Every error is a ``ConfigError`` whose message starts with the key path, for example
 ``controller.K_c: expected 6 numbers, got 5``. The full reference is
@@ -13,10 +14,12 @@ Every error is a ``ConfigError`` whose message starts with the key path, for exa
 from __future__ import annotations
 
 import copy
+import datetime
 import json
 import math
 import os
 import re
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -72,6 +75,7 @@ DEFAULT_POINTS = [[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0
 # that way are accepted; anything else that is not a number is refused.
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 _NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
+_FLOAT_MAX = sys.float_info.max
 
 
 # ---------------------------------------------------------------------------- primitives
@@ -127,6 +131,13 @@ def _number(
     if not isinstance(value, (int, float)):
         raise _fail(path, f"expected a number, got {_describe(value)}")
     value = float(value) if not isinstance(value, int) else value
+    if isinstance(value, int) and not -_FLOAT_MAX <= value <= _FLOAT_MAX:
+        # float() of such an integer is an OverflowError, and numpy makes it inf.
+        raise _fail(
+            path,
+            f"the integer {_describe(value)} ({len(str(abs(value)))} digits) is beyond the "
+            f"range of a float (magnitude up to {_FLOAT_MAX:.3g})",
+        )
     if isinstance(value, float) and math.isnan(value):
         raise _fail(path, "expected a finite number, got NaN")
     if isinstance(value, float) and math.isinf(value) and not allow_inf:
@@ -171,6 +182,8 @@ def _count(size, what):
 
 
 def _text(value, path: str, choices: Sequence[str] | None = None) -> str:
+    if isinstance(value, (datetime.date, datetime.time)):  # YAML read from elsewhere
+        raise _fail(path, f"expected text, got the date {value}; quote it to make it text")
     if not isinstance(value, str):
         raise _fail(path, f"expected text, got {_describe(value)}")
     if choices is not None and value not in choices:
@@ -573,7 +586,26 @@ def _simulation(raw, path: str) -> dict:
             _join(path, "dt"),
             f"the step {out['dt']} s is longer than the duration {out['duration']} s",
         )
+    _whole_steps(out["duration"], out["dt"], "simulation.dt")
     return out
+
+
+def _whole_steps(duration: float, step: float, step_key: str) -> int:
+    """round(duration / step), refused unless the duration is that many steps.
+
+    The run takes that many steps (``Simulation.steps``): another duration would end it
+    at another time than the one written, without a word.
+    """
+    steps = round(duration / step)
+    if abs(steps * step - duration) > 1e-9 * duration:
+        below, above = max(1, math.floor(duration / step)), math.floor(duration / step) + 1
+        raise _fail(
+            "simulation.duration",
+            f"{duration:.12g} s is not a whole number of steps of {step_key} = {step:.12g} s "
+            f"(the run would end at {steps * step:.12g} s); give a multiple of it, "
+            f"e.g. {below * step:.12g} or {above * step:.12g}",
+        )
+    return steps
 
 
 def _check_modes(cfg: dict) -> None:
@@ -607,6 +639,7 @@ def _check_modes(cfg: dict) -> None:
             "simulation.control_period",
             f"the period {period:g} s is longer than the duration {sim['duration']:g} s",
         )
+    _whole_steps(sim["duration"], period, "simulation.control_period")
     sim["control_period"] = period
     if cam["pixel_noise"] > 0 and cfg["estimator"]["type"] != "image":
         raise _fail("camera.pixel_noise", "needs estimator.type: image (features to add it to)")
@@ -659,10 +692,106 @@ def _check_against_robot(cfg: dict) -> None:
             "disturbance.amplitude",
             f"expected a number or {nv} numbers for {robot.name}, got {len(dist['amplitude'])}",
         )
+    _check_memory(cfg, robot)
 
 
-#: Robots loaded for validation, by robot section (and URDF mtime): a sweep validates many
-#: configs of one arm, and loading a model with its meshes takes ~1 s (the Panda).
+# ---------------------------------------------------------------------------- files
+#: Keys whose value is a file the run reads (validation makes them absolute). Meshes a
+#: URDF names are only drawn, never simulated, so they are not among them.
+FILE_KEYS = ("robot.urdf",)
+
+
+def referenced_files(config: ExperimentConfig) -> dict[str, str]:
+    """Key path -> path of each file a validated config points to (``FILE_KEYS``)."""
+    out = {}
+    for key in FILE_KEYS:
+        node = config
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, Mapping) else None
+        if node:
+            out[key] = node
+    return out
+
+
+# ---------------------------------------------------------------------------- memory
+#: A run is refused when its recording needs more than this fraction of the memory
+#: available: the rest is for the run's working arrays, the figures and everything else.
+MEMORY_FRACTION = 0.5
+
+
+def recording_size(config: ExperimentConfig, robot: Robot) -> tuple[int, int, int]:
+    """(samples, floats per sample, bytes) of the arrays a run of ``config`` holds at its end.
+
+    Samples: the recorder's rows (``steps // record_every + 2``; a step is ``dt``, or the
+    control period in the sampled mode). Per sample: the recorder's row
+    (``simulation.record_columns``), the joint origins with obstacles, and the series
+    derived from them when the result is made (true e_e, both image feature sets, wall and
+    joint-limit distances, the sampled camera's records).
+    """
+    from .control_output import layout
+    from .simulation import record_columns
+
+    sim = config["simulation"]
+    step = sim["control_period"] if sim["mode"] == "sampled" else sim["dt"]
+    samples = round(sim["duration"] / step) // sim["record_every"] + 2
+    k = len(config["target"]["points"])
+    walls = len(config["obstacles"])
+    row = record_columns(robot.nq, robot.nv, layout(robot.n, robot.m)["head"][1])["head"][1]
+    floats = row + 6 + 2 * (2 * k) + 1  # + e_e_true, features(_est), joint-limit distance
+    if walls:
+        floats += 3 * (robot.model.njoints - 1) + walls + 1  # joint origins, distances, min
+    if sim["mode"] == "sampled":
+        floats += 2 + 2 * k  # visible_features, image_age, features_measured
+    return samples, floats, samples * floats * 8
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new run (MemAvailable, else the physical memory)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _check_memory(cfg: dict, robot: Robot) -> None:
+    available = available_memory()
+    if not available:
+        return
+    samples, floats, needed = recording_size(cfg, robot)
+    limit = MEMORY_FRACTION * available
+    if needed > limit:
+        sim = cfg["simulation"]
+        step = (
+            f"simulation.control_period = {sim['control_period']:g} s"
+            if sim["mode"] == "sampled"
+            else f"simulation.dt = {sim['dt']:g} s"
+        )
+        raise _fail(
+            "simulation.duration",
+            f"{sim['duration']:g} s at {step}, simulation.record_every = {sim['record_every']} "
+            f"records {samples:,} samples of {floats} numbers, about {_bytes(needed)}: more "
+            f"than {MEMORY_FRACTION:.0%} of the {_bytes(available)} of memory available; "
+            "shorten simulation.duration or raise simulation.dt or simulation.record_every",
+        )
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.3g} EiB"
+
+
+#: Robots built for validation, by robot section and URDF content: only their sizes and name
+#: are read, so one Robot serves every config of a sweep over one arm.
 _CHECK_ROBOTS: dict[str, Robot] = {}
 _CHECK_ROBOTS_SIZE = 4
 
@@ -752,11 +881,12 @@ def parse_override(text: str) -> tuple[list[str | int], Any]:
     if isinstance(parts[0], int):
         raise ConfigError(f"--set {text}: the path must start with a key name")
     try:
-        parsed = yaml.safe_load(value) if value.strip() else None
-    except yaml.YAMLError as exc:
-        raise ConfigError(
-            f"--set {text}: the value does not parse as YAML ({_yaml_problem(exc)})"
-        ) from None
+        parsed = parse_yaml(value, root=key) if value.strip() else None
+    except ConfigError as exc:
+        problem = str(exc)
+        if problem.startswith("not valid YAML "):
+            problem = "the value does not parse as YAML " + problem.removeprefix("not valid YAML ")
+        raise ConfigError(f"--set {text}: {problem}") from None
     return parts, parsed
 
 
@@ -783,10 +913,34 @@ def set_key_path(node, parts: Sequence[str | int], value) -> None:
             node = node[part]
 
 
+def check_overrides(overrides) -> list[str]:
+    """``overrides`` as a list of ``key.path=value`` strings, or a ConfigError.
+
+    A single string is refused rather than read as one override: iterating it would give
+    one "override" per character, and a list says plainly that there can be several.
+    """
+    if overrides is None:
+        return []
+    if isinstance(overrides, (str, bytes)):
+        raise ConfigError(
+            f"overrides: expected a list of key.path=value strings, got the text "
+            f"{_describe(overrides)}; pass a list, e.g. [{_describe(overrides)}]"
+        )
+    if isinstance(overrides, Mapping) or not isinstance(overrides, Iterable):
+        raise ConfigError(
+            f"overrides: expected a list of key.path=value strings, got {_describe(overrides)}"
+        )
+    out = list(overrides)
+    for i, text in enumerate(out):
+        if not isinstance(text, str):
+            raise ConfigError(f"overrides[{i}]: expected a key.path=value string, got {_describe(text)}")
+    return out
+
+
 def apply_overrides(raw: dict, overrides: Iterable[str] | None) -> dict:
     """A copy of ``raw`` with each ``key.path=value`` set (intermediate mappings created)."""
     out = copy.deepcopy(raw)
-    for text in overrides or ():
+    for text in check_overrides(overrides):
         parts, value = parse_override(text)
         try:
             set_key_path(out, parts, value)
@@ -796,17 +950,19 @@ def apply_overrides(raw: dict, overrides: Iterable[str] | None) -> dict:
 
 
 def read_yaml(path: str | os.PathLike) -> dict:
-    """The mapping in a YAML file (``yaml.safe_load``), or a one-line ConfigError."""
+    """The mapping in a YAML file (``parse_yaml``), or a one-line ConfigError."""
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ConfigError(f"{path}: no such config file")
     try:
         with open(path, encoding="utf-8") as fh:
-            raw = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({_yaml_problem(exc)})") from None
+            text = fh.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot be read ({exc})") from None
+    try:
+        raw = parse_yaml(text)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     if raw is None:
         raise ConfigError(f"{path}: the file is empty")
     if not isinstance(raw, dict):
@@ -814,6 +970,80 @@ def read_yaml(path: str | os.PathLike) -> dict:
             f"{path}: expected a mapping of sections at the top level, got {type(raw).__name__}"
         )
     return raw
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping and reads dates as text.
+
+    PyYAML keeps the last of two equal keys without a word; here the dotted key path and
+    both line numbers are reported. No key of a config or sweep takes a date, so a
+    ``2024-01-01`` (a name, a description) stays the text it was written as.
+    """
+
+    yaml_implicit_resolvers = {
+        first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:timestamp"]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+
+    #: The key path of the document's root (a ``--set`` value sits at its key).
+    root = ""
+
+    def construct_document(self, node):
+        self._check_unique(node, self.root, set())
+        return super().construct_document(node)
+
+    def _check_unique(self, node, path: str, seen: set) -> None:
+        if id(node) in seen:  # an alias of a node already walked (or a recursive one)
+            return
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                self._check_unique(item, _join(path, i), seen)
+        elif isinstance(node, yaml.MappingNode):
+            lines: dict = {}
+            for key_node, value_node in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":  # "<<": merged keys may be overridden
+                    continue
+                key = self.construct_object(key_node, deep=True) if isinstance(
+                    key_node, yaml.ScalarNode
+                ) else None
+                mark = key_node.start_mark
+                where = _join(path, str(key))
+                try:
+                    first = lines.get(key)
+                except TypeError:  # an unhashable key: refused later as "keys must be text"
+                    first = None
+                if first is not None:
+                    at = (
+                        f"line {mark.line + 1}, columns {first.column + 1} and {mark.column + 1}"
+                        if first.line == mark.line
+                        else f"lines {first.line + 1} and {mark.line + 1}"
+                    )
+                    raise ConfigError(
+                        f"{where}: duplicate key at {at} (give each key once per mapping)"
+                    )
+                if key is not None:
+                    lines[key] = mark
+                self._check_unique(value_node, where, seen)
+
+
+def parse_yaml(text: str, root: str = "") -> Any:
+    """The data of one YAML document (safe types, dates as text, a repeated key refused).
+
+    Every YAML the package reads (configs, sweeps and their bases, ``--set`` values) is
+    read here. ``root``: the key path the document sits at, for messages.
+
+    Raises ConfigError: ``"not valid YAML (problem at line L, column C)"``, or
+    ``"<key path>: duplicate key at lines L1 and L2 ..."``.
+    """
+    loader = _StrictLoader(text)
+    loader.root = root
+    try:
+        return loader.get_single_data()
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"not valid YAML ({_yaml_problem(exc)})") from None
+    finally:
+        loader.dispose()
 
 
 def load_config(

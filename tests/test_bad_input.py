@@ -4,6 +4,9 @@ the value and its key path, nothing written."""
 from __future__ import annotations
 
 import os
+import re
+import subprocess
+import sys
 
 import pytest
 import yaml
@@ -46,7 +49,21 @@ CASES = {
     "target outside image": (("camera.image_size", [0.0005, 0.0005]), "outside the image"),
     "dt not positive": (("simulation.dt", -0.001), "simulation.dt"),
     "dt above duration": (("simulation.dt", 1.0), "simulation.dt"),
+    "duplicate key": (
+        yaml.safe_dump(BASE).replace("  K_xi: 20\n", "  K_xi: 20\n  K_xi: 30\n"),
+        "controller.K_xi: duplicate key at lines",
+    ),
+    "integer beyond a float": (("controller.K_xi", 10**400), "controller.K_xi: the integer"),
+    "duration not whole steps": (
+        ("simulation.duration", 0.0105),
+        "simulation.duration: 0.0105 s is not a whole number of steps of simulation.dt",
+    ),
+    "recording beyond the memory": (
+        ("simulation.duration", 1e6),
+        "simulation.duration: 1e+06 s at simulation.dt = 0.001 s, simulation.record_every = 1",
+    ),
 }
+assert "K_xi: 30" in CASES["duplicate key"][0]
 
 
 def _write_case(tmp_path, spec):
@@ -82,6 +99,23 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(case, tmp_path, caps
     assert len(err.splitlines()) == 1 and "Traceback" not in err
     assert fragment in err, err
     assert not out_dir.exists() or os.listdir(out_dir) == []
+
+
+def test_validate_refuses_what_would_not_fit_in_memory(tmp_path):
+    """The issue's case: validate passed it, and run died allocating 760 GiB."""
+    path = _write_case(tmp_path, ("simulation.duration", 1e6))
+    proc = subprocess.run(
+        [sys.executable, "-m", "pbvs_redundant", "validate", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    err = proc.stderr.strip()
+    assert proc.returncode == 2 and len(err.splitlines()) == 1, err
+    for key in ("simulation.duration", "simulation.dt", "simulation.record_every"):
+        assert key in err, err
+    assert re.search(r"about [0-9.]+ (GiB|TiB): more than 50% of the [0-9.]+ \w+ of memory", err), err
+    assert proc.stdout == ""
 
 
 def test_unwritable_and_existing_output_folders(tmp_path, capsys):

@@ -5,7 +5,9 @@ from __future__ import annotations
 import copy
 import glob
 import os
+import re
 
+import numpy as np
 import pytest
 import yaml
 
@@ -14,6 +16,7 @@ from pbvs_redundant.config import (
     dump_config,
     load_config,
     parse_override,
+    recording_size,
     safe_name,
     validate_config,
 )
@@ -306,6 +309,18 @@ BAD = [
     ("simulation.record_every", 0, "simulation.record_every: expected a positive number"),
     ("simulation.duration", True, "simulation.duration: expected a number, got True"),
     ("simulation.steps", 10, "simulation.steps: unknown key"),
+    # Integers beyond a float (float() of them overflows; numpy makes them inf).
+    ("controller.K_xi", 10**400, "controller.K_xi: the integer 1000"),
+    ("controller.K_c", [1, 1, 1, 1, 1, -(10**309)], "controller.K_c[5]: the integer -1000"),
+    ("simulation.seed", 10**400, "simulation.seed: the integer 1000"),
+    ("controller.K_e", "1e400", "controller.K_e: expected a finite number, got inf"),
+    # The run takes round(duration / dt) steps: another duration would end elsewhere.
+    (
+        "simulation.duration",
+        0.0105,
+        "simulation.duration: 0.0105 s is not a whole number of steps of simulation.dt = "
+        "0.001 s (the run would end at 0.01 s); give a multiple of it, e.g. 0.01 or 0.011",
+    ),
 ]
 
 
@@ -403,3 +418,96 @@ def test_disturbance_and_motions_build():
 def test_safe_name(name, safe):
     assert safe_name(name) == safe
     assert os.sep not in safe_name(name)
+
+
+def test_a_duration_of_whole_steps_ends_where_it_says():
+    # 0.003 / 0.001 is 2.9999999999999996 in floats: still three steps.
+    result = simulate(changed("simulation.duration", 0.003))
+    assert result["t"][-1] == pytest.approx(0.003, abs=1e-12)
+    sampled = ["simulation.mode=sampled", "simulation.control_period=0.002"]
+    with pytest.raises(ConfigError) as err:
+        validate_config(apply_overrides(changed("simulation.duration", 0.011), sampled))
+    assert str(err.value).startswith(
+        "simulation.duration: 0.011 s is not a whole number of steps of "
+        "simulation.control_period = 0.002 s (the run would end at 0.012 s)"
+    )
+    result = simulate(apply_overrides(changed("simulation.duration", 0.012), sampled))
+    assert result["t"][-1] == pytest.approx(0.012, abs=1e-12)
+
+
+def _result_bytes(result) -> int:
+    """Bytes of the distinct buffers a result's arrays live in (views counted once)."""
+    seen, total = set(), 0
+    for array in result.arrays.values():
+        root = array
+        while isinstance(root.base, np.ndarray):
+            root = root.base
+        if id(root) not in seen:
+            seen.add(id(root))
+            total += root.nbytes
+    return total
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["simulation.duration=0.3"],
+        ["simulation.duration=0.3", "obstacles=[]", "simulation.record_every=3"],
+        ["simulation.duration=0.3", "simulation.mode=sampled", "simulation.control_period=0.002"],
+    ],
+    ids=["walls", "no walls, every 3rd", "sampled"],
+)
+def test_the_recording_estimate_matches_a_real_run(overrides):
+    config = validate_config(apply_overrides(BASE, overrides))
+    experiment = build_experiment(config)
+    samples, floats, estimate = recording_size(config, experiment.robot)
+    result = experiment.run()
+    real = _result_bytes(result)
+    assert abs(samples - len(result)) <= 2  # the recorder keeps two spare rows
+    assert real / 1.5 <= estimate <= 1.5 * real, (estimate, real)
+
+
+def test_a_recording_beyond_the_memory_is_refused_naming_the_keys(monkeypatch):
+    from pbvs_redundant import config as config_module
+
+    config = validate_config(changed("simulation.duration", 1.0))
+    _, _, needed = recording_size(config, build_experiment(config).robot)
+    monkeypatch.setattr(config_module, "available_memory", lambda: int(needed / 0.5) + 1024)
+    assert validate_config(changed("simulation.duration", 1.0))["simulation"]["duration"] == 1.0
+    with pytest.raises(ConfigError) as err:
+        validate_config(changed("simulation.duration", 2.0))
+    text = str(err.value)
+    assert text.startswith("simulation.duration: 2 s at simulation.dt = 0.001 s, ")
+    assert re.search(
+        r"simulation\.record_every = 1 records 2,002 samples of \d+ numbers, about [0-9.]+ MiB: "
+        r"more than 50% of the [0-9.]+ MiB of memory available; shorten simulation\.duration",
+        text,
+    ), text
+    # A larger record_every makes the same duration fit.
+    fits = apply_overrides(changed("simulation.duration", 2.0), ["simulation.record_every=2"])
+    assert validate_config(fits)["simulation"]["record_every"] == 2
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ("simulation.dt=1e-3", "overrides: expected a list of key.path=value strings, got the text"),
+        (b"simulation.dt=1e-3", "overrides: expected a list of key.path=value strings, got the text"),
+        ({"simulation.dt": 1e-3}, "overrides: expected a list of key.path=value strings, got {"),
+        (["simulation.dt=1e-3", 3], "overrides[1]: expected a key.path=value string, got 3"),
+    ],
+)
+def test_overrides_must_be_a_list_of_strings(tmp_path, overrides, message):
+    path = tmp_path / "unit.yaml"
+    path.write_text(yaml.safe_dump(BASE))
+    for call in (
+        lambda: load_config(path, overrides=overrides),
+        lambda: build_experiment(BASE, overrides),
+        lambda: simulate(str(path), overrides),
+    ):
+        with pytest.raises(ConfigError) as err:
+            call()
+        assert str(err.value).startswith(message), str(err.value)
+    # A list (or a tuple, or a generator) is taken.
+    assert load_config(path, ("simulation.dt=0.0005",))["simulation"]["dt"] == 0.0005
+    assert load_config(path, (t for t in ["secondary.gain=0"]))["secondary"]["gain"] == 0
