@@ -38,7 +38,7 @@ file's folder for an inline base). Every run's config is validated before anythi
 the first error is a ``ConfigError`` naming the sweep entry and the config key path.
 
 Each run is identified by a short hash of its resolved config (``name`` and
-``description`` excluded) and written to ``DIR/<label>-<hash>/`` exactly as
+``description`` excluded) and of the bytes of the files it points to (the URDF), and written to ``DIR/<label>-<hash>/`` exactly as
 ``pbvs-redundant run`` writes its folder (``output.write_run``). Workers write the run
 into a private temporary folder and send its files back; only the batch process writes
 into DIR, through ``output.atomic_directory``, so a folder under its final name is always
@@ -51,7 +51,9 @@ is recorded in ``summary.csv`` with its error and no folder, and is retried on r
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
+import functools
 import glob
 import hashlib
 import io
@@ -62,6 +64,7 @@ import math
 import os
 import re
 import shutil
+import sys
 import tempfile
 import time
 import uuid
@@ -75,7 +78,13 @@ from typing import Any
 
 import numpy as np
 
-from .config import ExperimentConfig, read_yaml, set_key_path, validate_config
+from .config import (
+    ExperimentConfig,
+    read_yaml,
+    referenced_files,
+    set_key_path,
+    validate_config,
+)
 from .exceptions import ConfigError, PbvsError, SimulationError
 from .output import atomic_directory, check_output, write_run
 
@@ -130,7 +139,8 @@ class RunSpec:
         values: Swept key path -> this run's value (grid keys, then zip keys).
         seed: The run's seed, or None for a sweep without ``seeds``.
         label: Readable name made from the values, e.g. ``K_xi=10_gain=2_seed=1``.
-        digest: Short hash of the resolved config (``name``, ``description`` excluded).
+        digest: Short hash of the resolved config (``name``, ``description`` excluded) and
+            of the files it points to (``config_digest``).
         config: The validated config; its ``name`` is the folder name.
         blocks: The sweep blocks the run belongs to (a list of blocks under ``sweep``).
     """
@@ -277,6 +287,8 @@ def _random_items(raw, path: str = "random") -> dict[str, tuple[str, Any]]:
         for s in scales:
             if isinstance(s, bool) or not isinstance(s, (int, float)) or not s >= 0:
                 raise _fail(f"{where}.{kind}", f"expected a number >= 0 (or a list), got {s!r}")
+            if isinstance(s, int) and s > sys.float_info.max:
+                raise _fail(f"{where}.{kind}", f"the integer {_short(s)} is beyond a float's range")
             if not math.isfinite(s):
                 raise _fail(f"{where}.{kind}", f"expected a finite number, got {s!r}")
         items[key.strip()] = (kind, scale)
@@ -348,10 +360,80 @@ def _label(values: Mapping[str, Any], seed: int | None, shorts: Mapping[str, str
 
 
 def config_digest(config: Mapping) -> str:
-    """Short hash of a resolved config, ``name`` and ``description`` left out [hex]."""
+    """Short hash of a resolved config and of the files it points to [hex].
+
+    Covers the config (``name`` and ``description`` left out) and the bytes of every file
+    it references (``config.referenced_files``: the URDF), so that editing a link mass
+    in the URDF makes the run a new one on resume.
+    """
     body = {k: v for k, v in config.items() if k not in ("name", "description")}
+    files = {}
+    for key, path in referenced_files(config).items():
+        digest = hashlib.sha256()
+        try:
+            with open(path, "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    digest.update(chunk)
+        except OSError as exc:
+            raise _fail(key, f"cannot read {path!r} ({exc.strerror or exc})") from None
+        files[key] = digest.hexdigest()
+    if files:
+        body["referenced_files"] = files
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:HASH_LENGTH]
+
+
+@functools.lru_cache(maxsize=1)
+def metric_names() -> tuple[tuple[str, ...], str]:
+    """(the numeric metrics a run writes to metrics.json, the form of the one named by a time).
+
+    Derived from the code that writes them (``Result.metrics`` and
+    ``output.tracking_metrics``, as ``write_run`` calls them), on a small made-up result
+    that has every optional series (walls, joint limits, a moving target) so that every
+    metric that some run can have is there. Lists and flags are left out: they are not
+    plotted.
+    """
+    from .output import SETTLING_TIME, tracking_metrics
+    from .result import Result
+
+    t = np.linspace(0.0, 4.0 * SETTLING_TIME, 5)
+    k, n, r = len(t), 3, 1
+    ones = lambda *shape: np.ones((k, *shape))  # noqa: E731
+    arrays = {
+        "t": t, "q": ones(n), "dq": ones(n), "tau": ones(n), "xi_e": ones(n),
+        "e_c": ones(6), "e_e": ones(6), "e_e_true": ones(6), "xnd_dot": ones(r), "xi_n": ones(r),
+        "V": ones(), "dissipated": ones(), "supplied": ones(), "manipulability": ones(),
+        "condition_number": ones(), "g_co": np.tile(np.eye(4), (k, 1, 1)),
+        "min_obstacle_distance": ones(), "joint_limit_distance": ones(),
+    }  # fmt: skip
+    motion = {"type": "line", "duration": 2.0 * SETTLING_TIME, "time_scale": 1.0}
+    meta = {"reference_pose": np.eye(4).tolist(), "wall_time": 1.0,
+            "config": {"target": {"motion": motion}}}  # fmt: skip
+    result = Result(arrays, meta)
+    after = result.metrics(after=motion["duration"])
+    timed = [m for m in after if m not in result.metrics()]
+    written = {**after, **tracking_metrics(result)}
+    names = tuple(
+        sorted(
+            m
+            for m, v in written.items()
+            if m not in timed and isinstance(v, (int, float)) and not isinstance(v, bool)
+        )
+    )
+    form = timed[0].replace(f"{motion['duration']:g}s", "<t>s") if timed else ""
+    return names, form
+
+
+def _check_metrics(metrics, path: str = "summary.metrics") -> list[str]:
+    if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
+        raise _fail(path, f"expected a list of metric names, got {_short(metrics)}")
+    names, form = metric_names()
+    timed = re.compile(re.escape(form).replace(re.escape("<t>"), r"[0-9.e+-]+") + "$")
+    for i, m in enumerate(metrics):
+        if m not in names and not (form and timed.match(m)):
+            valid = ", ".join(names) + (f", {form}" if form else "")
+            raise _fail(f"{path}[{i}]", f"{m!r} is not a metric; valid metrics: {valid}")
+    return metrics
 
 
 def load_sweep(path: str | os.PathLike) -> Sweep:
@@ -429,9 +511,7 @@ def _expand(raw, base_dir, default_name: str, source: str) -> Sweep:
     for key in summary:
         if key not in ("metrics", "against"):
             raise _fail(f"summary.{key}", "unknown key; valid keys here: metrics, against")
-    metrics = summary.get("metrics", list(DEFAULT_SUMMARY_METRICS))
-    if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
-        raise _fail("summary.metrics", f"expected a list of metric names, got {_short(metrics)}")
+    metrics = _check_metrics(summary.get("metrics", list(DEFAULT_SUMMARY_METRICS)))
 
     keys: tuple[str, ...] = ()
     for block in blocks:
@@ -535,11 +615,13 @@ def _block(raw, path: str) -> _Block:
 
 
 def _make_run(index, base_raw, config_dir, fixed, chosen, origin, seed, random_items, shorts):
-    raw = json.loads(json.dumps(base_raw))  # a deep copy of plain YAML data
+    # Deep copies: values that are not plain JSON (a date in a mapping given from Python)
+    # reach validation, which names their key.
+    raw = copy.deepcopy(base_raw)
     for key, value in fixed.items():
-        _set_path(raw, key, json.loads(json.dumps(value)), f"set.{key}")
+        _set_path(raw, key, copy.deepcopy(value), f"set.{key}")
     for key, (i, value) in chosen.items():
-        _set_path(raw, key, json.loads(json.dumps(value)), f"{origin[key]}.{key}[{i}]")
+        _set_path(raw, key, copy.deepcopy(value), f"{origin[key]}.{key}[{i}]")
     if seed is not None:  # a seed also seeds the simulation (the camera's pixel noise)
         _set_path(raw, "simulation.seed", seed, "seeds")
     values = {k: v for k, (_, v) in chosen.items()}

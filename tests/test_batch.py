@@ -7,6 +7,7 @@ import csv
 import glob
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import time
 
 import pytest
 import yaml
+from test_config import BASE
 
 from pbvs_redundant import Result
 from pbvs_redundant.batch import (
@@ -21,14 +23,17 @@ from pbvs_redundant.batch import (
     execute_run,
     expand_sweep,
     load_sweep,
+    metric_names,
     run_batch,
 )
 from pbvs_redundant.cli import main
 from pbvs_redundant.config import safe_name
+from pbvs_redundant.exceptions import ConfigError
 from pbvs_redundant.experiment import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")
+URDF = os.path.join(ROOT, "urdf", "planar4.urdf")
 #: 4 runs of 0.2 s; K_xi = 3000 diverges at once at dt = 1 ms (a failed run).
 SWEEP = {
     "base": SIM1,
@@ -149,6 +154,15 @@ def test_grid_zip_and_seeds_expand_to_validated_runs(tmp_path):
         ({"random": {"robot.q0": {"normal": 0.1}}}, "random: needs seeds"),
         ({"seeds": 2, "random": {"robot.q0": {"gauss": 0.1}}}, "random.robot.q0: expected one"),
         ({"sweeps": {}}, "sweeps: unknown key"),
+        (
+            {"summary": {"metrics": ["max_control_error", "max_contrl_error"]}},
+            "summary.metrics[1]: 'max_contrl_error' is not a metric; valid metrics: V0, ",
+        ),
+        ({"summary": {"metrics": "max_torque"}}, "summary.metrics: expected a list of metric"),
+        (
+            {"seeds": 2, "random": {"robot.q0": {"normal": 10**400}}},
+            "random.robot.q0.normal: the integer 1000",
+        ),
     ],
 )
 def test_a_bad_sweep_is_one_line_with_the_key_path(tmp_path, capsys, change, expected):
@@ -332,3 +346,53 @@ def test_shipped_sweeps_validate_and_run(path):
     config = copy.deepcopy(sweep.runs[0].config)
     config["simulation"]["duration"] = 0.005
     assert simulate(config).complete
+
+
+def test_summary_metrics_are_those_a_run_writes(local_batch, tmp_path):
+    names, timed = metric_names()
+    assert {"max_control_error", "max_tracking_error", "min_obstacle_distance"} <= set(names)
+    assert timed == "max_control_error_after_<t>s"
+    # Every number in a real run's metrics.json is a valid name (none left out) ...
+    _, sweep_path, out, _ = local_batch
+    with open(out / load_sweep(sweep_path).runs[0].folder / "metrics.json") as fh:
+        written = json.load(fh)
+    numbers = [
+        k for k, v in written.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+    ]
+    assert "max_control_error" in numbers and len(numbers) > 20
+    spec = {**SWEEP, "summary": {"metrics": [*numbers, "max_control_error_after_5s"]}}
+    assert expand_sweep(spec, tmp_path).metrics[-1] == "max_control_error_after_5s"
+    # ... and a misspelled one lists them.
+    with pytest.raises(ConfigError) as err:
+        expand_sweep({**SWEEP, "summary": {"metrics": ["max_torq"]}}, tmp_path)
+    assert "max_torque" in str(err.value) and "max_control_error_after_<t>s" in str(err.value)
+
+
+def test_resume_reruns_the_runs_whose_urdf_changed(tmp_path):
+    urdf = tmp_path / "arm.urdf"
+    shutil.copy(URDF, urdf)
+    base = {**BASE, "robot": {**BASE["robot"], "urdf": "arm.urdf"}}
+    path = write_sweep(str(tmp_path), {"base": base, "sweep": {"grid": {"secondary.gain": [0, 2]}}})
+    out = tmp_path / "out"
+    first = load_sweep(path)
+    assert len(run_batch(first, out, workers=1, figures=False).ran) == 2
+    before = stamps(out)
+
+    # Touched, same bytes: the same runs, nothing redone.
+    os.utime(urdf, (time.time() + 60, time.time() + 60))
+    again = load_sweep(path)
+    assert [r.digest for r in again.runs] == [r.digest for r in first.runs]
+    assert not run_batch(again, out, workers=1, figures=False).ran and stamps(out) == before
+
+    # A link mass edited: every run is a new one, and it is run on resume.
+    text = urdf.read_text()
+    urdf.write_text(text.replace('<mass value="9.5"/>', '<mass value="12.0"/>', 1))
+    edited = load_sweep(path)
+    assert all(a.digest != b.digest for a, b in zip(edited.runs, first.runs, strict=True))
+    res = run_batch(edited, out, workers=1, figures=False)
+    assert sorted(res.ran) == sorted(r.folder for r in edited.runs) and not res.skipped
+    summary = rows(out / "summary.csv")
+    assert [r["hash"] for r in summary] == [r.digest for r in edited.runs]
+    old = json.loads((out / first.runs[0].folder / "metrics.json").read_text())
+    new = json.loads((out / edited.runs[0].folder / "metrics.json").read_text())
+    assert new["max_torque"] != old["max_torque"]  # the new mass was simulated
