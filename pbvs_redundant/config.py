@@ -26,7 +26,7 @@ from typing import Any
 import yaml
 
 from .exceptions import ConfigError, PbvsError
-from .robot import Robot
+from .robot import Robot, file_digest
 
 __all__ = [
     "ExperimentConfig",
@@ -799,7 +799,7 @@ _CHECK_ROBOTS_SIZE = 4
 def _robot_for_checks(cfg: dict) -> Robot:
     """``build_robot(cfg)``, cached: only its sizes and name are read by the checks."""
     spec = {k: v for k, v in cfg["robot"].items() if k not in ("q0", "dq0", "plant_mass_scale")}
-    stamp = os.path.getmtime(spec["urdf"]) if spec.get("urdf") else None
+    stamp = file_digest(spec["urdf"]) if spec.get("urdf") else None
     key = json.dumps([spec, stamp], sort_keys=True, default=str)
     robot = _CHECK_ROBOTS.get(key)
     if robot is None:

@@ -1,11 +1,16 @@
+import glob
+import os
+
 import example_robot_data
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, random_state
+import yaml
+from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, ROOT, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf
+from pbvs_redundant.config import validate_config
 
 
 def test_planar_arm_dimensions(planar):
@@ -117,3 +122,101 @@ def test_planar_urdf_matches_paper_parameters(planar):
     pts = planar.joint_positions(np.zeros(4))
     assert np.allclose(pts[:, 0], [0.0, 1.0, 2.0, 2.3, 2.3])
     assert PLANAR_URDF.endswith("planar4.urdf")
+
+
+# ---------------------------------------------------------------------------- loading
+def _shipped_arms():
+    names = set()
+    for path in glob.glob(os.path.join(ROOT, "configs", "*.yaml")):
+        with open(path) as fh:
+            robot = (yaml.safe_load(fh) or {}).get("robot") or {}
+        if robot.get("example_robot_data"):
+            names.add(robot["example_robot_data"])
+    return sorted(names | {"ur5", "kinova", "xarm7"})  # and the arms the README names
+
+
+def _model_facts(model):
+    return {
+        "sizes": (model.nq, model.nv, model.njoints, model.nframes),
+        "joints": [(n, j.shortname(), j.idx_q, j.idx_v) for n, j in zip(model.names, model.joints, strict=True)],
+        "placements": np.array([p.homogeneous for p in model.jointPlacements]),
+        "inertias": np.array([i.toDynamicParameters() for i in model.inertias]),
+        "frames": [(f.name, int(f.type), f.parentJoint, f.parentFrame) for f in model.frames],
+        "frame_placements": np.array([f.placement.homogeneous for f in model.frames]),
+        "limits": np.array([model.lowerPositionLimit, model.upperPositionLimit]),
+        "rates": np.r_[model.effortLimit, model.velocityLimit, model.damping, model.friction],
+        "armature": np.r_[model.armature, model.rotorInertia, model.rotorGearRatio],
+        "gravity": model.gravity.vector,
+        "references": {e.key(): np.array(e.data()) for e in model.referenceConfigurations},
+    }
+
+
+@pytest.mark.parametrize("name", _shipped_arms())
+def test_loaded_model_is_the_loaders_model(name):
+    """Parsing the loader's URDF directly gives the model example_robot_data.load builds
+    (with the joints the configs lock, e.g. the Panda's mimic finger, locked in both)."""
+    locked = PANDA_FINGERS if name == "panda" else []
+    ours = _model_facts(pb.Robot.from_example_robot_data(name, "universe", locked_joints=locked).model)
+    full = example_robot_data.load(name).model
+    ids = [full.getJointId(j) for j in locked]
+    theirs = _model_facts(pin.buildReducedModel(full, ids, pin.neutral(full)) if ids else full)
+    assert ours.keys() == theirs.keys()
+    for key in theirs:
+        a, b = ours[key], theirs[key]
+        if isinstance(b, dict):
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in b), key
+        elif isinstance(b, np.ndarray):
+            assert a.shape == b.shape and np.array_equal(a, b), key
+        else:
+            assert a == b, key
+
+
+def test_geometry_is_built_only_when_read_and_matches_the_reduced_model(monkeypatch):
+    real = pin.buildGeomFromUrdfString
+    calls = []
+    monkeypatch.setattr(pin, "buildGeomFromUrdfString", lambda *a, **k: calls.append(1) or real(*a, **k))
+    robot = pb.Robot.from_example_robot_data("panda", "panda_hand_tcp", locked_joints=PANDA_FINGERS)
+    robot.update(PANDA_Q0, np.zeros(7))
+    assert calls == []
+    visual = robot.visual_model
+    assert calls == [1] and robot.visual_model is visual  # built once
+    loader = example_robot_data.load("panda")
+    ids = [loader.model.getJointId(j) for j in PANDA_FINGERS]
+    model, expected = pin.buildReducedModel(loader.model, loader.visual_model, ids, pin.neutral(loader.model))
+    assert [g.name for g in visual.geometryObjects] == [g.name for g in expected.geometryObjects]
+    for ours, theirs in zip(visual.geometryObjects, expected.geometryObjects, strict=True):
+        assert (ours.parentJoint, ours.parentFrame) == (theirs.parentJoint, theirs.parentFrame)
+        assert np.allclose(ours.placement.homogeneous, theirs.placement.homogeneous)
+        assert os.path.realpath(ours.meshPath) == os.path.realpath(theirs.meshPath)
+    assert visual.ngeoms > 0 and all(g.parentJoint < robot.model.njoints for g in visual.geometryObjects)
+
+
+def test_a_robot_is_parsed_once_and_each_robot_owns_its_model(monkeypatch):
+    real = pin.buildModelFromXML
+    calls = []
+    monkeypatch.setattr(pin, "buildModelFromXML", lambda *a, **k: calls.append(1) or real(*a, **k))
+    xml = planar_chain_urdf(5).replace("planar5", "planar5_parsed_once")  # not in the cache yet
+    a = pb.Robot.from_urdf_string(xml, "camera", task_axes=["vx", "vy", "wz"])
+    b = pb.Robot.from_urdf_string(xml, "camera", task_axes=["vx", "vy", "wz"])
+    assert len(calls) == 1
+    assert a.model is not b.model
+    a.model.inertias[1] = pin.Inertia.Zero()
+    a.model.gravity.linear = np.array([1.0, 2.0, 3.0])
+    assert b.model.inertias[1].mass == 2.0 and np.allclose(b.model.gravity.linear, [0, 0, -9.81])
+    c = pb.Robot.from_urdf_string(xml, "camera", task_axes=["vx", "vy", "wz"])
+    assert c.model.inertias[1].mass == 2.0
+
+
+def test_a_changed_urdf_file_is_read_again_even_with_the_same_mtime(tmp_path):
+    path = tmp_path / "arm.urdf"
+    path.write_text(planar_chain_urdf(4))
+    stamp = os.stat(path).st_mtime_ns
+    raw = {"robot": {"urdf": str(path), "camera_frame": "camera", "task_axes": ["vx", "vy", "wz"],
+                     "q0": [0.3, 0.5, 0.3, 0.1]},
+           "reference": {"position": [0, 0, -0.8]}}
+    assert validate_config(raw)["robot"]["dq0"] == [0.0] * 4
+    path.write_text(planar_chain_urdf(5))
+    os.utime(path, ns=(stamp, stamp))
+    with pytest.raises(pb.ConfigError, match="robot.q0: expected 5 numbers"):
+        validate_config(raw)
+    assert pb.Robot.from_urdf(path, "camera", task_axes=["vx", "vy", "wz"]).n == 5
