@@ -22,6 +22,7 @@ from .estimator import ExactEstimator, ImageEstimator
 from .exceptions import SimulationError
 from .gains import Gains
 from .kinematic_controller import KinematicController
+from .null_space import decompose
 from .obstacles import Wall
 from .result import Result
 from .robot import Robot
@@ -200,6 +201,8 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     reference = pose(cfg["reference"])
     with wrap_errors("robot.q0"):
         q0 = robot.check_configuration(cfg["robot"]["q0"], "q0")
+    with wrap_errors("robot"):
+        robot.check_inertia_matrix(q0, "q0")
     if ctrl.get("type", "passivity") == "kinematic_pbvs":
         with wrap_errors("controller.K_d"):
             controller = KinematicController(
@@ -226,6 +229,9 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
                 ctrl["condition_limit"],
                 secondary_direction=cfg["secondary"].get("direction", "projected"),
             )
+    with wrap_errors("robot.q0"):
+        # The controllers' own test of cond(J_b) against their limit, at the start posture.
+        decompose(robot.frame_jacobian(q0)[robot.axes], None, controller.condition_limit)
     with wrap_errors("target.motion"):
         motion = build_motion(cfg["target"]["motion"])
     with wrap_errors("obstacles"):
