@@ -602,6 +602,82 @@ def bench_kernel(quick: bool) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------------- robot loading
+#: Configs whose ``build_experiment`` is timed: (label, config under ROOT, overrides); the
+#: xArm7 run is panda_tracking's set-up on example-robot-data's xArm7.
+LOADING_RUNS = (
+    ("panda_tracking (Panda, example-robot-data)", "configs/panda_tracking.yaml", ()),
+    ("panda_tracking on the xArm7 (example-robot-data)", "configs/panda_tracking.yaml",
+     ("robot.example_robot_data=xarm7", "robot.camera_frame=link7", "robot.locked_joints=[]",
+      "robot.q0=[0, -0.5, 0, 0.8, 0, 1.3, 0]")),
+    ("paper_sim1_obstacle (planar4, URDF file)", "configs/paper_sim1_obstacle.yaml", ()),
+)
+
+
+def _loading_child(repeats: int) -> None:
+    """Subprocess body: time ``build_experiment`` of each LOADING_RUNS entry, first call in
+    this process and later calls [s]; print them as JSON."""
+    from .experiment import build_experiment
+
+    rows = []
+    for label, config, overrides in LOADING_RUNS:
+        path = os.path.join(ROOT, config)
+        t0 = time.perf_counter()
+        build_experiment(path, overrides)
+        first = time.perf_counter() - t0
+        later = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            build_experiment(path, overrides)
+            later.append(time.perf_counter() - t0)
+        rows.append({"run": label, "first_s": first, "later_s": statistics.median(later)})
+    print(json.dumps(rows))
+
+
+def bench_loading(quick: bool) -> dict:
+    """``build_experiment`` of example-robot-data arms in a fresh process (first call, then the
+    median of later ones), and ``example_robot_data.load``, which every build called before
+    the model was parsed directly and geometry loaded only for viewers."""
+    import example_robot_data
+
+    repeats = 3 if quick else 10
+    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--loading-child", str(repeats)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=True, env=_single_thread_env())
+    builds = json.loads(proc.stdout.splitlines()[-1])
+    loads = []
+    for name in ("panda", "xarm7"):
+        walls = []
+        for _ in range(1 if quick else 3):
+            t0 = time.perf_counter()
+            example_robot_data.load(name)
+            walls.append(time.perf_counter() - t0)
+        loads.append({"robot": name, "load_s": statistics.median(walls)})
+    return {"builds": builds, "example_robot_data_load": loads}
+
+
+def _loading_lines(loading: dict) -> list[str]:
+    lines = [
+        "## Building a run (robot loading)",
+        "",
+        "`build_experiment` in a fresh process: the first call parses the robot's URDF (no meshes:",
+        "they are loaded when a viewer or `--html` reads `robot.visual_model`), later calls of the",
+        "same robot reuse the parsed model (a copy per run).",
+        "",
+        "| run | first call [ms] | later calls, median [ms] |",
+        "|---|---|---|",
+    ]
+    for r in loading["builds"]:
+        lines.append(f"| {r['run']} | {_fmt(1e3 * r['first_s'])} | {_fmt(1e3 * r['later_s'])} |")
+    loads = ", ".join(f"{r['robot']} {_fmt(1e3 * r['load_s'])} ms" for r in loading["example_robot_data_load"])
+    lines += [
+        "",
+        f"Before: every build called `example_robot_data.load` (model, collision and visual "
+        f"geometry): {loads} per call, on each build.",
+        "",
+    ]
+    return lines
+
+
 def bench_memory(quick: bool) -> dict:
     duration = 1.0 if quick else 60.0
     cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--memory-child", str(duration)]
@@ -733,6 +809,7 @@ def markdown(results: dict) -> str:
         "",
         _kernel_line(results["kernel"]),
         "",
+        *(_loading_lines(results["loading"]) if "loading" in results else []),
         "## Targets (issue 5)",
         "",
         "| target | value | met |",
@@ -776,6 +853,10 @@ def targets(results: dict) -> list[dict]:
     ]
     if results["mode"] == "quick":
         out[-1]["target"] = f"{results['memory']['simulated_s']:g} s Panda recording (quick) < 500 MB"
+    if "loading" in results:  # issue 11: an example-robot-data arm, after the first call
+        later = max(r["later_s"] for r in results["loading"]["builds"] if "example-robot-data" in r["run"])
+        out.append({"target": "build_experiment of an example-robot-data arm <= 20 ms (later calls)",
+                    "value": f"{1e3 * later:.1f} ms", "met": later <= 0.020})
     return out
 
 
@@ -816,6 +897,7 @@ def run_benchmark(quick: bool = False, out: str = "benchmarks") -> dict:
     results["simulations"] = bench_simulations(quick)
     results["memory"] = bench_memory(quick)
     results["kernel"] = bench_kernel(quick)
+    results["loading"] = bench_loading(quick)
     results["targets"] = targets(results)
     with open(os.path.join(out, "results.json"), "w") as fh:
         json.dump(results, fh, indent=2)
@@ -838,9 +920,18 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="benchmarks", help="output folder (default: benchmarks)")
     parser.add_argument("--memory-child", type=float, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--kernel-child", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--loading-child", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--loading-only", action="store_true",
+                        help="only time building runs (robot loading); print it, write nothing")
     args = parser.parse_args(argv)
     if args.kernel_child:
         _kernel_child()
+        return 0
+    if args.loading_child is not None:
+        _loading_child(args.loading_child)
+        return 0
+    if args.loading_only:
+        print("\n".join(_loading_lines(bench_loading(args.quick))))
         return 0
     if args.memory_child is not None:
         _memory_child(args.memory_child)
