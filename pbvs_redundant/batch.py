@@ -38,12 +38,13 @@ file's folder for an inline base). Every run's config is validated before anythi
 the first error is a ``ConfigError`` naming the sweep entry and the config key path.
 
 Each run is identified by a short hash of its resolved config (``name`` and
-``description`` excluded) and of the bytes of the files it points to (the URDF), and written to ``DIR/<label>-<hash>/`` exactly as
-``pbvs-redundant run`` writes its folder (``output.write_run``). Workers write the run
-into a private temporary folder and send its files back; only the batch process writes
-into DIR, through ``output.atomic_directory``, so a folder under its final name is always
-complete, whatever is interrupted or killed. Rerunning the batch skips every run whose
-folder holds ``metrics.json`` and ``result.json`` (runs that diverged included: they are
+``description`` excluded) and of the bytes of the files it points to (the URDF), and
+written to ``DIR/<label>-<hash>/`` exactly as ``pbvs-redundant run`` writes its folder
+(``output.write_run``). Workers write the run into a private temporary folder and send
+its files back; only the batch process writes into DIR, through
+``output.atomic_directory``, so a folder under its final name is always complete,
+whatever is interrupted or killed. Rerunning the batch skips every run whose folder
+holds ``metrics.json`` and ``result.json`` (runs that diverged included: they are
 deterministic outcomes), and redoes the others. A run that raises (a bug, a lost worker)
 is recorded in ``summary.csv`` with its error and no folder, and is retried on resume.
 """
@@ -87,6 +88,7 @@ from .config import (
 )
 from .exceptions import ConfigError, PbvsError, SimulationError
 from .output import atomic_directory, check_output, write_run
+from .robot import file_digest
 
 __all__ = [
     "DEFAULT_SUMMARY_METRICS",
@@ -369,14 +371,10 @@ def config_digest(config: Mapping) -> str:
     body = {k: v for k, v in config.items() if k not in ("name", "description")}
     files = {}
     for key, path in referenced_files(config).items():
-        digest = hashlib.sha256()
         try:
-            with open(path, "rb") as fh:
-                for chunk in iter(lambda: fh.read(1 << 20), b""):
-                    digest.update(chunk)
+            files[key] = file_digest(path)
         except OSError as exc:
             raise _fail(key, f"cannot read {path!r} ({exc.strerror or exc})") from None
-        files[key] = digest.hexdigest()
     if files:
         body["referenced_files"] = files
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), default=str)
