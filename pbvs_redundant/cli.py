@@ -151,25 +151,46 @@ def _cmd_run(args) -> int:
                 raise
             status, message = EXIT_INTERRUPTED, str(exc)
         metrics = _write_outputs(args, result, experiment.robot, staging, experiment)
-    if status != EXIT_OK:
-        print(
-            f"{PROG}: run stopped early ({result.status}): {message}; partial result in {final}",
-            file=sys.stderr,
-        )
-        return status
     if not args.quiet:
-        print(
-            f"{final}: {result.status}, {result.t[-1]:g} s in "
-            f"{metrics.get('wall_time', 0.0):.1f} s; "
-            f"final |e_c| = {metrics['final_control_error']:.2e}, "
-            f"|e_e| = {metrics['final_estimation_error']:.2e}"
-            + (
-                f", min obstacle distance {metrics['min_obstacle_distance']:+.4f} m"
-                if "min_obstacle_distance" in metrics
-                else ""
-            )
+        print(_summary_line(final, result.status, metrics))
+    if status != EXIT_OK:
+        what = "no motion, nothing recorded" if not len(result) else (
+            "no motion" if metrics.get("no_motion") else "partial result"
         )
+        print(f"{PROG}: run stopped early ({result.status}): {message}; {what} in {final}", file=sys.stderr)
+        return status
     return EXIT_OK
+
+
+def _summary_line(final: str, status: str, metrics: dict) -> str:
+    """The one line ``run`` prints: status, time simulated, final errors, distances, images."""
+    head = (
+        f"{final}: {status}, {metrics.get('simulated_time', 0.0):g} s simulated in "
+        f"{metrics.get('wall_time', 0.0):.1f} s; "
+    )
+    if metrics.get("samples", 0) == 0:
+        body = "no motion, no sample recorded"
+    else:
+        body = (
+            ("no motion; " if metrics.get("no_motion") else "")
+            + f"final |e_c| = {_number(metrics.get('final_control_error'), '.2e')}, "
+            f"|e_e| = {_number(metrics.get('final_estimation_error'), '.2e')}"
+        )
+        if "min_obstacle_distance" in metrics:
+            body += f", min obstacle distance {_number(metrics['min_obstacle_distance'], '+.4f')} m"
+    if "usable_images" in metrics:
+        body += (
+            f"; {metrics['usable_images']} of {metrics.get('images', 0)} images usable, "
+            f"longest gap {_number(metrics.get('longest_image_gap'), '.3f')} s"
+        )
+    return head + body
+
+
+def _number(value, spec: str) -> str:
+    """``value`` formatted, or "n/a" for a value the run never computed (None or NaN)."""
+    if value is None or value != value:
+        return "n/a"
+    return format(value, spec)
 
 
 # ---------------------------------------------------------------------------- validate

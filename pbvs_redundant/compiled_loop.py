@@ -72,11 +72,13 @@ def run_compiled(sim, rec, bar):
     ctrl, robot = sim.controller, sim.robot
     n, h, steps = robot.nv, sim.dt, sim.steps
     size = ControlOutput.size(n, robot.m)
-    lay = lk.work_layout(n, robot.m, size)
+    lay = lk.work_layout(n, robot.m, size, len(rec.limits))
     work = np.zeros(lay["size"])
     H0 = sim.estimate_pose.homogeneous.reshape(16)
     for name, value in (("q", sim.q0), ("dq", sim.dq0), ("H", H0), ("qs", sim.q0), ("dqs", sim.dq0), ("Hs", H0),
-                        ("svd_start", ctrl._svd_start.reshape(-1)), ("given", ctrl._given)):
+                        ("svd_start", ctrl._svd_start.reshape(-1)), ("given", ctrl._given),
+                        ("extrema", rec.extrema), ("d_inv", rec.reference_inverse.reshape(-1)),
+                        ("limits", rec.limits.reshape(-1))):
         work[lay[name] : lay[name] + value.size] = value
 
     def view(name, shape):
@@ -84,17 +86,18 @@ def run_compiled(sim, rec, bar):
         return work[a : a + int(np.prod(shape))].reshape(shape)
 
     q_s, dq_s, H_s = view("qs", (n,)), view("dqs", (n,)), view("Hs", (4, 4))
+    rec.extrema = view("extrema", rec.extrema.shape)  # the kernel tracks them in place
     scalars = view("scalars", (14,))
     basis, packed = view("basis", (robot.r, n)), view("packed", (size,))
     w_pe, w_re = ctrl.gains.estimation_weight
     sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim._check_energy), float(sim._static),
-             float(sim.disturbance is not None)]
+             float(sim.disturbance is not None), sim._floor]
     cols = rec.columns
     sim_i = np.array(
         [n, steps, sim.record_every, 0, 0, rec.layout["head"][1]]
         + [cols[c][0] for c in ("t", "q", "dq", "V", "dissipated", "supply", "supplied", "g_co", "g_co_est",
                                 "camera_position", "head")]
-        + [robot.m, size],
+        + [robot.m, size, len(rec.limits)],
         dtype=np.int64,
     )
     plan_f, plan_i = ctrl._plan
@@ -108,6 +111,7 @@ def run_compiled(sim, rec, bar):
     stage, absorb = lk.stage, lk.absorb
     OK, DECLINED, LAST = lk.OK, lk.DECLINED, lk.LAST
     rows, joints, recorded = rec.rows, rec.joints, 0
+    walls = bool(sim.obstacles)
     disturbed = sim.disturbance is not None
 
     def fallback(which, step):
@@ -148,9 +152,12 @@ def run_compiled(sim, rec, bar):
                 if code == DECLINED:
                     code = fallback(which, step)
                 if which == 0:
-                    if joints is not None and ints[REC] > recorded:
-                        recorded = int(ints[REC])
-                        joints[recorded - 1] = robot.joint_origins()  # still the pass of this stage
+                    if walls:  # still the pass of this stage
+                        origins = robot.joint_origins()
+                        rec.track_walls(origins, p_wc)
+                        if ints[REC] > recorded:
+                            recorded = int(ints[REC])
+                            joints[recorded - 1] = origins
                     if packed[cond_at] > warn_above and not rec.warnings:
                         sim._warn_singularity(rec, step * h, float(packed[cond_at]), stacklevel=4)
                 if code == LAST:
@@ -167,6 +174,7 @@ def run_compiled(sim, rec, bar):
             bar(None)
         ctrl._previous_basis = basis.copy()
         rec.i = int(ints[REC])
+        rec.extrema = rec.extrema.copy()  # not a view of the work array
     result = rec.result(status, message, time.perf_counter() - start)
     return finish(result, status, message, error)
 

@@ -31,7 +31,8 @@ from .kernel import (
     _step,
 )
 
-__all__ = ["CODES", "SIM_F", "SIM_I", "absorb", "stage", "work_layout"]
+__all__ = ["CODES", "EXTREMA", "SIM_F", "SIM_I", "absorb", "new_extrema", "stage", "track_output", "track_state",
+           "track_walls", "work_layout"]
 
 #: What a stage returns.
 OK, DECLINED, LAST, BAD_VALUE, TOO_FAST, RUNAWAY, NON_FINITE = range(7)
@@ -39,19 +40,33 @@ CODES = {"ok": OK, "declined": DECLINED, "last": LAST, "bad_value": BAD_VALUE, "
          "runaway": RUNAWAY, "non_finite": NON_FINITE}
 
 #: Float settings of a run (sim_f).
-SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy", "static", "disturbance")
-_H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST = range(8)
+SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy", "static", "disturbance",
+         "energy_floor")
+_H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST, _EFLOOR = range(9)
 #: Integer settings and counters of a run (sim_i); the recorder offsets follow them.
 SIM_I = ("n", "steps", "record_every", "record_index", "row0", "head", "o_t", "o_q", "o_dq", "o_V",
-         "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head", "m", "packed")
+         "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head", "m", "packed",
+         "limits")
 (_N, _STEPS, _EVERY, _REC, _ROW0, _HEADW, _O_T, _O_Q, _O_DQ, _O_V, _O_DIS, _O_SUP, _O_SUPD, _O_GCO,
- _O_GEST, _O_CAM, _O_HEAD, _M, _P) = range(19)
+ _O_GEST, _O_CAM, _O_HEAD, _M, _P, _NLIM) = range(20)
+
+#: The run-wide extrema every loop tracks at every integration step, whatever it records
+#: (``Result.metrics`` reads them): evaluations of the law, the time of the last one [s], then
+#: the extrema, then max |tau_i| of each joint (n). NaN until a value has been seen.
+EXTREMA = ("evaluations", "time", "max_joint_speed", "max_control_error", "max_estimation_error",
+           "min_manipulability", "max_condition_number", "max_V_increase", "energy_balance_residual",
+           "min_joint_limit_distance", "max_tracking_error", "max_tracking_rotation_error",
+           "min_obstacle_distance", "last_V")
+(_X_EVAL, _X_TIME, _X_SPEED, _X_EC, _X_EE, _X_MANIP, _X_COND, _X_DV, _X_RES, _X_LIMIT, _X_TRACK, _X_ROT,
+ _X_WALL, _X_LASTV) = range(14)
 
 
 @_jit
-def _offsets(n, m, p):
+def _offsets(n, m, p, nlim):
     """Offsets in the work array: state, stage inputs, stage results, running sums, then the
-    controller's scratch (previous basis, SVD start, given, packed output of size p)."""
+    controller's scratch (previous basis, SVD start, given, packed output of size p), the
+    run-wide extrema (EXTREMA, then n torques), g_d^-1 (16) and the joint limits (3 nlim:
+    index in q, lower, upper)."""
     q = 0
     dq = q + n
     H = dq + n
@@ -67,16 +82,106 @@ def _offsets(n, m, p):
     svd = basis + (n - m) * n
     given = svd + m * m
     packed = given + 6 + 2 * n + 1
-    size = packed + p
-    return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, basis, svd, given, packed, size
+    extrema = packed + p
+    d_inv = extrema + len(EXTREMA) + n
+    limits = d_inv + 16
+    size = limits + 3 * nlim
+    return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, basis, svd, given, packed, extrema, d_inv, limits, size
 
 
-def work_layout(n: int, m: int, p: int) -> dict[str, int]:
-    """name -> offset in the work array (``size``: its length) for n joints, m task axes and a
-    packed controller output of p numbers."""
+def work_layout(n: int, m: int, p: int, nlim: int = 0) -> dict[str, int]:
+    """name -> offset in the work array (``size``: its length) for n joints, m task axes, a
+    packed controller output of p numbers and nlim limited joints."""
     names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "basis", "svd_start", "given",
-             "packed", "size")
-    return dict(zip(names, (int(x) for x in _offsets(n, m, p)), strict=True))
+             "packed", "extrema", "d_inv", "limits", "size")
+    return dict(zip(names, (int(x) for x in _offsets(n, m, p, nlim)), strict=True))
+
+
+def new_extrema(n: int) -> np.ndarray:
+    """The run-wide extrema before the first step: no evaluation, NaN everywhere else."""
+    ext = np.full(len(EXTREMA) + n, np.nan)
+    ext[_X_EVAL] = 0.0
+    return ext
+
+
+@_jit
+def _above(ext, i, x):
+    """ext[i] = max(ext[i], x), NaN in ext[i] meaning none yet (a NaN x changes nothing)."""
+    if ext[i] != ext[i] or x > ext[i]:
+        ext[i] = x
+
+
+@_jit
+def _below(ext, i, x):
+    """ext[i] = min(ext[i], x), NaN in ext[i] meaning none yet."""
+    if ext[i] != ext[i] or x < ext[i]:
+        ext[i] = x
+
+
+@_jit
+def track_state(ext, q, dq, limits):
+    """The extrema of the plant's state (q, dq) at one integration step: max |dq_i| and the
+    smallest distance of a limited joint to its range (negative: violated). ``limits`` (nlim, 3):
+    index in q, lower, upper."""
+    speed = 0.0
+    for i in range(dq.shape[0]):
+        speed = max(speed, abs(dq[i]))
+    if dq.shape[0] > 0:
+        _above(ext, _X_SPEED, speed)
+    for j in range(limits.shape[0]):
+        x = q[int(limits[j, 0])]
+        _below(ext, _X_LIMIT, min(x - limits[j, 1], limits[j, 2] - x))
+
+
+@_jit
+def track_walls(ext, joints, camera_position, normals, offsets):
+    """The smallest signed distance of the joint origins (j, 3) and the camera (3,) to the walls
+    {x : normals[w] . x = offsets[w]} (positive on the free side)."""
+    for w in range(normals.shape[0]):
+        nx, ny, nz = normals[w, 0], normals[w, 1], normals[w, 2]
+        d = nx * camera_position[0] + ny * camera_position[1] + nz * camera_position[2]
+        for i in range(joints.shape[0]):
+            d = min(d, nx * joints[i, 0] + ny * joints[i, 1] + nz * joints[i, 2])
+        _below(ext, _X_WALL, d - offsets[w])
+
+
+@_jit
+def track_output(ext, t, packed, n, H_co, H_bar, D_inv, V, residual):
+    """The extrema of one evaluation of the law at time t (the recorded series' quantities).
+
+    ``packed`` is the controller's packed output (kernel.output_layout), H_co the true g_co,
+    H_bar the estimate g_bar_co, D_inv = g_d^-1, V the storage and ``residual`` the energy
+    balance V(t) - V(0) + dissipated - supplied. The true estimation error is e(g_bar^-1 g_co)
+    and the tracking error g_d^-1 g_co, as Result.tracking_errors.
+    """
+    x0 = len(EXTREMA)
+    for i in range(n):
+        _above(ext, x0 + i, abs(packed[i]))
+    acc = 0.0
+    for i in range(6):
+        acc += packed[n + 12 + i] * packed[n + 12 + i]
+    _above(ext, _X_EC, math.sqrt(acc))
+    o = 6 * n + 24
+    _below(ext, _X_MANIP, packed[o + 4])
+    _above(ext, _X_COND, packed[o + 5])
+    H_ee = _rigid_inverse_times(H_bar, H_co)
+    acc = H_ee[0, 3] * H_ee[0, 3] + H_ee[1, 3] * H_ee[1, 3] + H_ee[2, 3] * H_ee[2, 3]
+    wx, wy, wz = H_ee[2, 1] - H_ee[1, 2], H_ee[0, 2] - H_ee[2, 0], H_ee[1, 0] - H_ee[0, 1]
+    acc += 0.25 * (wx * wx + wy * wy + wz * wz)
+    _above(ext, _X_EE, math.sqrt(acc))
+    E = np.empty((4, 4))
+    _times(D_inv, H_co, E)
+    _above(ext, _X_TRACK, math.sqrt(E[0, 3] * E[0, 3] + E[1, 3] * E[1, 3] + E[2, 3] * E[2, 3]))
+    cos = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
+    _above(ext, _X_ROT, math.acos(cos))
+    if ext[_X_EVAL] == 0.0:
+        ext[_X_DV] = 0.0
+    else:
+        _above(ext, _X_DV, V - ext[_X_LASTV])
+    ext[_X_LASTV] = V
+    _above(ext, _X_RES, abs(residual))
+    ext[_X_EVAL] += 1.0
+    ext[_X_TIME] = t
 
 
 #: Scalars after work["scalars"]: the per-stage terms and the running sums.
@@ -200,7 +305,7 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     sim_i, plan_i = ints[: len(SIM_I)], ints[len(SIM_I) :]
     n, m = sim_i[_N], sim_i[_M]
     r = n - m
-    o = _offsets(n, m, sim_i[_P])
+    o = _offsets(n, m, sim_i[_P], sim_i[_NLIM])
     o_qs, o_dqs, o_Hs = o[3], o[4], o[5]
     Zp = work[o[11] : o[11] + r * n].reshape((r, n))
     svd_start = work[o[12] : o[12] + m * m].reshape((m, m))
@@ -279,6 +384,25 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
 
 
 @_jit
+def _stop_code(V, packed, dq, sc, sim_f, n):
+    """The checks of Simulation._check at a step's first stage: OK or the stop's code."""
+    finite = math.isfinite(V)
+    for i in range(n):
+        finite = finite and math.isfinite(packed[i])
+    if not finite:
+        return BAD_VALUE
+    speed = 0.0
+    for i in range(n):
+        speed = max(speed, abs(dq[i]))
+    sc[13] = speed
+    if speed > sim_f[_VLIM]:
+        return TOO_FAST
+    if sim_f[_CHECK_E] != 0.0 and V > sim_f[_EFAC] * (sc[11] + sc[10]) + sim_f[_EFLOOR]:
+        return RUNAWAY
+    return OK
+
+
+@_jit
 def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     """The bookkeeping of stage ``which``: record and checks at stage 0, the RK4 / RKMK4 update,
     and the next stage's (q, dq, g_bar) in the work array. A code (OK, LAST or a stop).
@@ -286,9 +410,9 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     The stage's controller output is the packed array in the work array."""
     sim_f, sim_i = floats[: len(SIM_F)], ints[: len(SIM_I)]
     n = sim_i[_N]
-    o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, o_b, o_svd, o_g, o_p, size = _offsets(
-        n, sim_i[_M], sim_i[_P]
-    )
+    nlim = sim_i[_NLIM]
+    (o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, o_b, o_svd, o_g, o_p, o_x, o_d, o_l,
+     size) = _offsets(n, sim_i[_M], sim_i[_P], nlim)
     packed = work[o_p : o_p + sim_i[_P]]
     h = sim_f[_H]
     q = work[o_q : o_q + n]
@@ -319,8 +443,14 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
         if step == 0:
             sc[11] = V
         sc[12] = V
+        ext = work[o_x : o_x + len(EXTREMA) + n]
+        track_state(ext, q, dq, work[o_l : o_l + 3 * nlim].reshape((nlim, 3)))
+        track_output(ext, step * h, packed, n, H_co, H, work[o_d : o_d + 16].reshape((4, 4)), V,
+                     V - sc[11] + sc[8] - sc[9])
+        # The checks of Simulation._check; a stop is recorded whatever record_every says.
+        code = _stop_code(V, packed, dq, sc, sim_f, n)
         every = sim_i[_EVERY]
-        if step % every == 0 or step == sim_i[_STEPS]:
+        if step % every == 0 or step == sim_i[_STEPS] or code != OK:
             i = sim_i[_REC]
             row = rows[i]
             row[sim_i[_O_T]] = step * h
@@ -341,20 +471,8 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
             for j in range(sim_i[_HEADW]):
                 row[o + j] = packed[j]
             sim_i[_REC] = i + 1
-        # The checks of Simulation._check.
-        finite = math.isfinite(V)
-        for i in range(n):
-            finite = finite and math.isfinite(packed[i])
-        if not finite:
-            return BAD_VALUE
-        speed = 0.0
-        for i in range(n):
-            speed = max(speed, abs(dq[i]))
-        sc[13] = speed
-        if speed > sim_f[_VLIM]:
-            return TOO_FAST
-        if sim_f[_CHECK_E] != 0.0 and V > sim_f[_EFAC] * (sc[11] + sc[10]) + 1e-9:
-            return RUNAWAY
+        if code != OK:
+            return code
         if step == sim_i[_STEPS]:
             return LAST
     if which < 3:  # the next stage: q (+) c dq_i, dq + c a_i, g_bar exp(c K_i)

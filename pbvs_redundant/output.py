@@ -188,7 +188,7 @@ def _json_safe(value):
 
 def write_run(result: Result, directory: str, robot=None, figures: bool = True) -> dict:
     """Write one run into ``directory``: result.npz/.json, metrics.json, config.resolved.yaml,
-    figures/.
+    figures/ (none for a run that stopped before its first sample: there is nothing to draw).
 
     Returns the metrics written.
     """
@@ -204,7 +204,7 @@ def write_run(result: Result, directory: str, robot=None, figures: bool = True) 
     config = result.metadata.get("config")
     if config is not None:
         dump_config(config, os.path.join(directory, "config.resolved.yaml"))
-    if figures:
+    if figures and len(result):
         from .plots import run_figures
 
         run_figures(result, os.path.join(directory, "figures"), robot)
@@ -217,28 +217,32 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
     Keys: ``max_control_error_while_moving`` (max |e_c| for settling_time <= t <= the time
     the target stops, or the end for a target that never stops; absent for a static target
     or a run too short for the window) with its ``tracking_window`` [s];
-    ``joint_limits_violated`` (a limited joint left its range at some sample; only for
-    robots with joint limits); ``max_joint_torques`` (max |tau_i| per joint [N m or N]).
+    ``joint_limits_violated`` (a limited joint left its range at some integration step;
+    only for robots with joint limits); ``max_joint_torques`` (max |tau_i| per joint over
+    every step [N m or N]). A run with no samples has only these two (from what it computed).
     """
     t = np.asarray(result["t"])
     out: dict = {}
+    extrema = result.run_extrema()
     config = result.metadata.get("config") or {}
     motion = (config.get("target") or {}).get("motion") or {}
     if motion.get("type", "static") != "static":
         stop = motion.get("duration")
         if stop is not None:  # a motion played time_scale times faster stops that much sooner
             stop = stop / motion.get("time_scale", 1.0)
-        stop = float(t[-1]) if stop is None else min(float(stop), float(t[-1]))
+        end = float(t[-1]) if len(t) else 0.0
+        stop = end if stop is None else min(float(stop), end)
         moving = (t >= settling_time) & (t <= stop)
         if np.any(moving):
             errors = np.linalg.norm(np.asarray(result["e_c"])[moving], axis=1)
             out["max_control_error_while_moving"] = float(np.max(errors))
             out["tracking_window"] = [float(settling_time), stop]
     if "joint_limit_distance" in result:
-        out["joint_limits_violated"] = bool(np.min(result["joint_limit_distance"]) < 0.0)
-    tau = np.asarray(result["tau"])
-    if tau.size:
-        out["max_joint_torques"] = [float(v) for v in np.max(np.abs(tau), axis=0)]
+        closest = extrema.get("min_joint_limit_distance", float("nan"))
+        out["joint_limits_violated"] = bool(closest < 0.0) if closest == closest else None  # None: not known
+    torques = extrema.get("max_joint_torques")
+    if torques and not all(v != v for v in torques):
+        out["max_joint_torques"] = [float(v) for v in torques]
     return out
 
 
@@ -249,6 +253,6 @@ def _after_motion(result: Result):
     duration = motion.get("duration")
     if duration is not None:
         duration = duration / motion.get("time_scale", 1.0)
-    if duration is not None and duration < result["t"][-1]:
+    if duration is not None and len(result["t"]) and duration < result["t"][-1]:
         return float(duration)
     return None

@@ -76,45 +76,135 @@ class Result:
     @property
     def energy_residual(self) -> np.ndarray:
         """V(t) - V(0) + int nu^T K nu - int supply (N,): zero for the exact closed loop."""
-        return self["V"] - self["V"][0] + self["dissipated"] - self["supplied"]
+        V = self["V"]
+        if not len(V):
+            return np.zeros(0)
+        return V - V[0] + self["dissipated"] - self["supplied"]
 
-    def metrics(self, after: float | None = None) -> dict:
-        """Summary numbers: final errors, energy balance, distances, timing."""
-        t = self["t"]
+    def run_extrema(self) -> dict:
+        """The run-wide extrema over every integration step, whatever was recorded.
+
+        Keys (NaN where nothing was seen): ``evaluations`` (of the law), ``time`` (of the last
+        one) [s], ``max_joint_speed``, ``max_control_error``, ``max_estimation_error`` (true
+        |e(g_bar^-1 g_co)|), ``min_manipulability``, ``max_condition_number``,
+        ``max_V_increase`` (from one evaluation to the next) [J], ``energy_balance_residual``
+        [J], ``min_joint_limit_distance``, ``max_tracking_error`` [m],
+        ``max_tracking_rotation_error`` [rad], ``min_obstacle_distance`` [m],
+        ``max_joint_torques`` (n,). The simulation loops track them (``metadata["extrema"]``);
+        a result without them (built by hand, or saved by an older version) gets them from its
+        samples.
+        """
+        stored = self.metadata.get("extrema")
+        if stored is None:
+            return self._sample_extrema()
+        # Stored JSON-safe: None for NaN, "inf" / "-inf" for the infinities.
+        out = {}
+        for key, value in stored.items():
+            if isinstance(value, list):
+                out[key] = [_float(v) for v in value]
+            else:
+                out[key] = int(value) if key == "evaluations" else _float(value)
+        return out
+
+    def _sample_extrema(self) -> dict:
+        n = len(self)
+        if n == 0:
+            return {"evaluations": 0, "time": float("nan")}
+
+        def top(x):
+            return float(np.max(x))
+
         V = self["V"]
         out = {
-            "status": self.status,
-            "samples": int(len(t)),
-            "final_time": float(t[-1]),
-            "final_control_error": float(np.linalg.norm(self["e_c"][-1])),
-            "final_estimation_error": float(np.linalg.norm(self["e_e"][-1])),
-            "final_true_estimation_error": float(np.linalg.norm(self["e_e_true"][-1])),
-            "final_null_space_velocity": float(np.linalg.norm(self["xnd_dot"][-1])) if self["xnd_dot"].size else 0.0,
-            "final_null_space_error": float(np.linalg.norm(self["xi_n"][-1])) if self["xi_n"].size else 0.0,
-            "final_velocity_error": float(np.linalg.norm(self["xi_e"][-1])),
-            "max_control_error": float(np.max(np.linalg.norm(self["e_c"], axis=1))),
-            "max_estimation_error": float(np.max(np.linalg.norm(self["e_e_true"], axis=1))),
-            "V0": float(V[0]),
-            "max_V_increase": float(np.max(np.diff(V), initial=0.0)),
-            "energy_balance_residual": float(np.max(np.abs(self.energy_residual))),
-            "relative_energy_balance_residual": float(
-                np.max(np.abs(self.energy_residual)) / max(abs(V[0]), 1e-300)
-            ),
+            "evaluations": n,
+            "time": float(self["t"][-1]),
+            "max_joint_speed": top(np.abs(self["dq"])),
+            "max_control_error": top(np.linalg.norm(self["e_c"], axis=1)),
+            "max_estimation_error": top(np.linalg.norm(self["e_e_true"], axis=1)),
             "min_manipulability": float(np.min(self["manipulability"])),
-            "final_manipulability": float(self["manipulability"][-1]),
-            "max_condition_number": float(np.max(self["condition_number"])),
-            "max_torque": float(np.max(np.abs(self["tau"]))),
-            "max_joint_speed": float(np.max(np.abs(self["dq"]))),
+            "max_condition_number": top(self["condition_number"]),
+            "max_V_increase": float(np.max(np.diff(V), initial=0.0)),
+            "energy_balance_residual": top(np.abs(self.energy_residual)),
+            "max_joint_torques": [float(v) for v in np.max(np.abs(self["tau"]), axis=0)],
         }
-        out.update(self._tracking_metrics())
+        errors = self.tracking_errors()
+        if errors is not None:
+            out["max_tracking_error"], out["max_tracking_rotation_error"] = top(errors[0]), top(errors[1])
         if "min_obstacle_distance" in self:
             out["min_obstacle_distance"] = float(np.min(self["min_obstacle_distance"]))
         if "joint_limit_distance" in self:
             out["min_joint_limit_distance"] = float(np.min(self["joint_limit_distance"]))
+        return out
+
+    @property
+    def no_motion(self) -> bool:
+        """True when the run stopped before its first integration step (nothing moved)."""
+        ext = self.run_extrema()
+        return not ext.get("evaluations") or not ext.get("time", 0.0) > 0.0
+
+    def metrics(self, after: float | None = None) -> dict:
+        """Summary numbers: final errors, energy balance, distances, timing.
+
+        Maxima and minima are over every integration step (``run_extrema``), so they do not
+        depend on ``record_every``; "final" values are those of the last sample. A run that
+        stopped before any sample (a singular start, say) has NaN for what it never computed
+        and ``no_motion`` True; ``simulated_time`` [s] is how far the run got.
+        """
+        t = self["t"]
+        n = int(len(t))
+        nan = float("nan")
+        ext = self.run_extrema()
+
+        def last(name):
+            x = self[name]
+            if not n:
+                return nan
+            return float(np.linalg.norm(x[-1])) if x[-1].size else 0.0
+
+        def extreme(name):
+            value = ext.get(name)
+            return nan if value is None else float(value)
+
+        V0 = float(self["V"][0]) if n else nan
+        residual = extreme("energy_balance_residual")
+        torques = ext.get("max_joint_torques") or []
+        out = {
+            "status": self.status,
+            "samples": n,
+            "simulated_time": extreme("time") if ext.get("evaluations") else 0.0,
+            "no_motion": self.no_motion,
+            "final_time": float(t[-1]) if n else 0.0,
+            "final_control_error": last("e_c"),
+            "final_estimation_error": last("e_e"),
+            "final_true_estimation_error": last("e_e_true"),
+            "final_null_space_velocity": last("xnd_dot"),
+            "final_null_space_error": last("xi_n"),
+            "final_velocity_error": last("xi_e"),
+            "max_control_error": extreme("max_control_error"),
+            "max_estimation_error": extreme("max_estimation_error"),
+            "V0": V0,
+            "max_V_increase": extreme("max_V_increase"),
+            "energy_balance_residual": residual,
+            "relative_energy_balance_residual": residual / max(abs(V0), 1e-300) if n else nan,
+            "min_manipulability": extreme("min_manipulability"),
+            "final_manipulability": float(self["manipulability"][-1]) if n else nan,
+            "max_condition_number": extreme("max_condition_number"),
+            "max_torque": float(np.nanmax(torques)) if not np.isnan(torques).all() else nan,
+            "max_joint_speed": extreme("max_joint_speed"),
+        }
+        out.update(self._tracking_metrics(ext))
+        if "min_obstacle_distance" in self:
+            out["min_obstacle_distance"] = extreme("min_obstacle_distance")
+        if "joint_limit_distance" in self:
+            out["min_joint_limit_distance"] = extreme("min_joint_limit_distance")
         if after is not None:
             sel = t >= after
             if np.any(sel):
                 out[f"max_control_error_after_{after:g}s"] = float(np.max(np.linalg.norm(self["e_c"][sel], axis=1)))
+        if "usable_images" in self.metadata:  # the sampled mode's camera
+            out["images"] = int(self.metadata.get("images", 0))
+            out["usable_images"] = int(self.metadata["usable_images"])
+            out["longest_image_gap"] = float(self.metadata.get("longest_image_gap", nan))
         if "wall_time" in self.metadata:
             out["wall_time"] = float(self.metadata["wall_time"])
         if self.message:
@@ -138,15 +228,16 @@ class Result:
         cos = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
         return position, np.arccos(cos)
 
-    def _tracking_metrics(self) -> dict:
+    def _tracking_metrics(self, ext: dict) -> dict:
+        """Maxima over every step (``ext``), RMS and final values over the samples."""
         errors = self.tracking_errors()
         if errors is None or not len(errors[0]):
             return {}
         position, angle = errors
         return {
-            "max_tracking_error": float(np.max(position)),
+            "max_tracking_error": float(ext.get("max_tracking_error", np.max(position))),
             "rms_tracking_error": float(np.sqrt(np.mean(position**2))),
-            "max_tracking_rotation_error": float(np.max(angle)),
+            "max_tracking_rotation_error": float(ext.get("max_tracking_rotation_error", np.max(angle))),
             "rms_tracking_rotation_error": float(np.sqrt(np.mean(angle**2))),
             "final_tracking_error": float(position[-1]),
             "final_tracking_rotation_error": float(angle[-1]),
@@ -223,6 +314,21 @@ class Result:
         t = self.arrays.get("t")
         span = f"t = 0..{t[-1]:g} s, {len(t)} samples" if t is not None and len(t) else "empty"
         return f"Result({span}, status={self.status!r})"
+
+
+def _float(value) -> float:
+    """A stored number back as a float: None is NaN, "inf" is inf."""
+    return float("nan") if value is None else float(value)
+
+
+def json_number(value: float):
+    """A float as JSON has it: None for NaN, "inf" / "-inf" for the infinities."""
+    value = float(value)
+    if value != value:
+        return None
+    if value in (float("inf"), float("-inf")):
+        return "inf" if value > 0 else "-inf"
+    return value
 
 
 def _json_default(obj):

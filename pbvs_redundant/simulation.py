@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from . import compiled_loop
+from . import compiled_loop, loop_kernel
 from .camera import PinholeCamera
 from .controller import ControlOutput, PassivityController
 from .estimator import ExactEstimator
@@ -26,7 +26,7 @@ from .exceptions import (
     StateError,
 )
 from .obstacles import Wall
-from .result import Result
+from .result import Result, json_number
 from .robot import Robot
 from .sampling import SampledCamera, run_sampled
 from .se3 import error_vector
@@ -41,7 +41,8 @@ DEFAULT_VELOCITY_LIMIT = 1e3
 #: Singularity: warn once when cond(J_b) first exceeds this (the controller stops at its
 #: condition_limit, 1e6 by default).
 DEFAULT_CONDITION_WARNING = 1e3
-#: Divergence: V growing past this factor of (V(0) + supplied energy) is runaway energy.
+#: Divergence: V growing past this factor of (V(0) + supplied energy + the run's energy
+#: floor, see ``Simulation.energy_floor``) is runaway energy.
 DEFAULT_ENERGY_FACTOR = 1e4
 #: How the controller meets the plant: at every RK4 stage, or sampled with a camera.
 SIMULATION_MODES = ("continuous", "sampled")
@@ -165,6 +166,7 @@ class Simulation:
         self._fast_plant = None  # set at the start of each run (the controller's use_kernel may change)
         #: Integrate with the compiled loop where it applies (compiled_loop.py); False: the Python loop.
         self.compiled_loop = True
+        self._floor = 0.0  # energy_floor(), set at the start of each run
 
     def _compiled_plant(self):
         """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
@@ -297,6 +299,7 @@ class Simulation:
             progress: True for a progress bar on stderr (shown for runs longer than a
                 second), or a callback ``progress(step, steps)``.
         """
+        self._floor = self.energy_floor()
         if self.mode == "sampled":
             return run_sampled(self, progress)
         self.controller.reset()
@@ -323,9 +326,12 @@ class Simulation:
                     V0 = V
                 if o1.condition_number > self.condition_warning and not rec.warnings:
                     self._warn_singularity(rec, t, o1.condition_number)
-                if step % self.record_every == 0 or step == self.steps:
+                rec.track(t, q, dq, o1, V, V - V0 + dissipated - supplied, g_co, g, self._camera_pose)
+                stop = self._stop(t, dq, V, V0, supplied_abs, o1)
+                if step % self.record_every == 0 or step == self.steps or stop is not None:
                     rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self._camera_pose)
-                self._check(t, dq, V, V0, supplied_abs, o1)
+                if stop is not None:
+                    raise stop
                 if step == self.steps:
                     break
                 # RK4 on (q, dq) and RKMK4 on g_bar, with the controller at every stage.
@@ -395,17 +401,51 @@ class Simulation:
         rec.warnings.append(note)
         warnings.warn(note, SingularityWarning, stacklevel=stacklevel)
 
-    def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
+    def energy_floor(self) -> float:
+        """The absolute part of the runaway-energy bound [J]: the kinetic energy of the plant at
+        q0 at the joint speed velocity_limit / sqrt(energy_factor).
+
+        V may rise by what the supply delivered, and a little more where the plant differs from
+        the model (unmodelled work) or the integration errs, so the test is
+        V > energy_factor (V(0) + int |supply|) + floor. A floor in the problem's own units
+        keeps it meaningful at any scale, V(0) ~ 0 included (the arm starting at g_d): it is
+        what the arm holds moving energy_factor^-1/2 as fast as the velocity limit allows,
+        1/2 lambda_max(M(q0)) (velocity_limit^2 / energy_factor); the speed test catches
+        what lies beyond.
+        """
+        data = self.plant.model.createData()
+        M = pin.crba(self.plant.model, data, self.q0)
+        M = np.triu(M) + np.triu(M, 1).T
+        # Without a speed test (an infinite limit) the floor still needs a speed: the default's.
+        speed = self.velocity_limit if math.isfinite(self.velocity_limit) else DEFAULT_VELOCITY_LIMIT
+        return 0.5 * float(np.linalg.eigvalsh(M)[-1]) * speed**2 / self.energy_factor
+
+    def _stop(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> DivergenceError | None:
+        """The DivergenceError the state at time t calls for, or None (the checks of every loop)."""
         if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):
-            raise DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
+            return DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
         speed = float(np.max(np.abs(dq)))
         if speed > self.velocity_limit:
-            raise DivergenceError(
+            return DivergenceError(
                 self._divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
             )
-        bound = self.energy_factor * (V0 + supplied_abs) + 1e-9
+        floor = self._floor
+        bound = self.energy_factor * (V0 + supplied_abs) + floor
         if self._check_energy and V > bound:
-            raise DivergenceError(self._divergence_message(t, f"the storage V = {V:.3g} ran away from V(0) = {V0:.3g}"))
+            return DivergenceError(
+                self._divergence_message(
+                    t,
+                    f"the storage V = {V:.3g} J ran away from V(0) = {V0:.3g} J (bound "
+                    f"{self.energy_factor:g} (V(0) + supplied {supplied_abs:.3g} J) + floor {floor:.3g} J)",
+                )
+            )
+        return None
+
+    def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
+        """Raise the DivergenceError of ``_stop``, if any."""
+        stop = self._stop(t, dq, V, V0, supplied_abs, out)
+        if stop is not None:
+            raise stop
 
     def _divergence_message(self, t: float, what: str) -> str:
         return (
@@ -488,14 +528,47 @@ class _Recorder:
         self.head = self.rows[:, self.columns["head"][0] : self.columns["head"][1]]
         # With obstacles, the joint origins of every sample (read from the sample's own pass).
         self.joints = np.zeros((capacity, r.model.njoints - 1, 3)) if sim.obstacles else None
+        #: The run-wide extrema (loop_kernel.EXTREMA) over every step, recorded or not.
+        self.extrema = loop_kernel.new_extrema(r.nv)
+        self.limits = _limit_table(sim._limits)
+        self.reference_inverse = sim.controller.reference_pose.inverse().homogeneous
+        self._walls = (
+            (np.array([w.point for w in sim.obstacles], float), np.array([w.normal for w in sim.obstacles], float))
+            if sim.obstacles
+            else None
+        )
+        # The walls as {x : n . x = c} for loop_kernel.track_walls.
+        self._wall_planes = None if self._walls is None else (self._walls[1], np.sum(self._walls[0] * self._walls[1], 1))
+
+    def track(self, t, q, dq, out: ControlOutput, V, residual, g_co, g_bar, camera_pose) -> None:
+        """Take one evaluation of the law at time t into the run-wide extrema (every step)."""
+        loop_kernel.track_state(self.extrema, q, dq, self.limits)
+        loop_kernel.track_output(self.extrema, t, out.packed, self.sim.robot.nv, g_co.homogeneous,
+                                 g_bar.homogeneous, self.reference_inverse, V, residual)
+        if self._walls is not None:
+            self.track_walls(self._joint_origins(q, dq), camera_pose.translation)
+
+    def track_state(self, q, dq, joints=None, camera_position=None) -> None:
+        """Take the plant's state at one integration step into the extrema (the sampled mode's
+        substeps, where the law is not evaluated); ``joints`` and the camera position are needed
+        with obstacles."""
+        loop_kernel.track_state(self.extrema, q, dq, self.limits)
+        if self._walls is not None:
+            self.track_walls(joints, camera_position)
+
+    def track_walls(self, joints: np.ndarray, camera_position: np.ndarray) -> None:
+        """The smallest signed distance of the joint origins (j, 3) and the camera to a wall."""
+        loop_kernel.track_walls(self.extrema, joints, camera_position, *self._wall_planes)
+
+    def _joint_origins(self, q, dq) -> np.ndarray:
+        robot = self.sim.robot
+        if robot.views_are_for(q, dq):
+            return robot.joint_origins()
+        return robot.joint_positions(q)[:-1]  # another pass ran since (a custom objective)
 
     def record_joints(self, i: int, q, dq) -> None:
         """The joint origins of sample i, from the robot's last pass when it was at (q, dq)."""
-        robot = self.sim.robot
-        if robot.views_are_for(q, dq):
-            self.joints[i] = robot.joint_origins()
-        else:  # something ran another pass since (a custom objective): place the arm again
-            self.joints[i] = robot.joint_positions(q)[:-1]
+        self.joints[i] = self._joint_origins(q, dq)
 
     def record(self, t, q, dq, out: ControlOutput, V, supply, dissipated, supplied, g_co, g_bar, camera_pose):
         a, i = self.a, self.i
@@ -550,7 +623,7 @@ class _Recorder:
         if sim.obstacles:
             # Joint origins and the camera (samples, joints + 1, 3); each wall's signed distance.
             pts = np.concatenate([self.joints[: self.i], a["camera_position"][:, None, :]], axis=1)
-            d = np.stack([np.min((pts - w.point) @ w.normal, axis=1) for w in sim.obstacles], axis=1)
+            d = wall_distances(pts, *self._walls)
             out["obstacle_distance"] = d
             out["min_obstacle_distance"] = d.min(axis=1)
         if sim._limits is not None:
@@ -580,12 +653,42 @@ class _Recorder:
             # g_d, for the true tracking error g_d^-1 g_co of Result.metrics.
             "reference_pose": sim.controller.reference_pose.homogeneous.tolist(),
             "mode": sim.mode,
+            # Over every step, whatever was recorded (Result.run_extrema reads them).
+            "extrema": _extrema_dict(self.extrema, sim),
             "obstacles": [
                 {"point": w.point.tolist(), "normal": w.normal.tolist(), "name": w.name, "size": list(w.size)}
                 for w in sim.obstacles
             ],
         }
         return Result(arrays, meta, status, message)
+
+
+def wall_distances(points: np.ndarray, wall_points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Signed distance (samples, walls) of the nearest of the points (samples, p, 3) to each
+    wall (a point and a unit normal on its free side, each (walls, 3))."""
+    return np.min(np.einsum("spk,wk->swp", points, normals) - np.sum(wall_points * normals, axis=1)[:, None], axis=2)
+
+
+def _limit_table(limits: JointLimitObjective | None) -> np.ndarray:
+    """(limited joints, 3): index in q, lower, upper (for loop_kernel.track_state)."""
+    if limits is None:
+        return np.zeros((0, 3))
+    return np.column_stack([limits.q_index.astype(float), limits.lower, limits.upper])
+
+
+def _extrema_dict(ext: np.ndarray, sim: Simulation) -> dict:
+    """The extrema as a JSON-friendly dict: name -> float, ``max_joint_torques`` a list (n,);
+    without obstacles or joint limits, no distance to them."""
+    names, nv = loop_kernel.EXTREMA, sim.robot.nv
+    absent = {"last_V"}
+    if not sim.obstacles:
+        absent.add("min_obstacle_distance")
+    if sim._limits is None:
+        absent.add("min_joint_limit_distance")
+    out = {name: json_number(ext[i]) for i, name in enumerate(names) if name not in absent}
+    out["evaluations"] = int(ext[0])
+    out["max_joint_torques"] = [json_number(x) for x in ext[len(names) : len(names) + nv]]
+    return out
 
 
 def _project_all(camera: PinholeCamera, H: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -40,6 +40,13 @@ def _same(a, b, tol=1e-9):
         assert np.array_equal(nan, np.isnan(y)), name
         scale = max(1.0, float(np.abs(x[~nan]).max(initial=0.0)))
         assert np.allclose(x[~nan], y[~nan], rtol=0, atol=tol * scale), (name, np.abs(x[~nan] - y[~nan]).max())
+    # The run-wide extrema (tracked at every step by each loop) agree too.
+    ea, eb = a.run_extrema(), b.run_extrema()
+    assert ea.keys() == eb.keys() and ea["evaluations"] == eb["evaluations"]
+    for key in ea:
+        # The balance residual is a difference of terms ~V(0): compare it on that scale.
+        scale = abs(a["V"][0]) if key == "energy_balance_residual" else max(1.0, np.max(np.abs(ea[key])))
+        np.testing.assert_allclose(ea[key], eb[key], rtol=0, atol=100 * tol * scale, err_msg=key)
 
 
 @needs_numba
