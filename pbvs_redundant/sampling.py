@@ -26,6 +26,11 @@
   estimation error. With ``latency_compensation`` the image is anchored with the camera
   pose at its capture time (timestamped images and the encoder history).
 - Before the first image arrives the prediction is the initial estimate.
+- **Loss**: the time without a usable image (``lost_for``) runs from the capture of the
+  first image after the last usable one (from t = 0 before any) until a usable image
+  arrives. An image with too few points, a pose fit that fails and an image still in
+  flight count alike, so a latency longer than the run or noise that defeats every fit
+  reach ``feature_loss_timeout`` as a target that left the image does.
 """
 
 from __future__ import annotations
@@ -124,7 +129,14 @@ class SampledCamera:
         self.current: Image | None = None  # the image the prediction comes from
         self.images = 0
         self.unusable = 0
-        self.lost_since: float | None = None
+        self.usable = 0
+        #: Capture time of the first image after the last usable one (0: none usable yet).
+        self.lost_since = 0.0
+        #: The longest ``lost_for`` seen at a control instant [s].
+        self.longest_gap = 0.0
+        #: Why the images since the last usable one gave none: "features", "fit" or None
+        #: (none has arrived).
+        self.problem: str | None = None
         self.events: list[dict] = []
         self._visible = np.ones(self.k, dtype=bool)
 
@@ -180,8 +192,7 @@ class SampledCamera:
         self.images += 1
         if not image.usable:
             self.unusable += 1
-            if self.lost_since is None:
-                self.lost_since = image.capture_time
+            if self.problem != "features":
                 self.events.append(
                     {
                         "t": round(image.capture_time, 9),
@@ -189,6 +200,7 @@ class SampledCamera:
                         "visible": int(image.visible.sum()),
                     }
                 )
+            self.problem = "features"
             return False
         anchor_camera = image.camera_pose if self.latency_compensation else camera_pose
         if self.exact:
@@ -200,10 +212,14 @@ class SampledCamera:
             except np.linalg.LinAlgError:
                 self.unusable += 1
                 self.events.append({"t": round(image.capture_time, 9), "event": "pose fit failed"})
+                self.problem = "fit"
                 return False
-        if self.lost_since is not None:
+        if self.problem == "features":
             self.events.append({"t": round(image.capture_time, 9), "event": "features back"})
-        self.lost_since = None
+        self.problem = None
+        self.usable += 1
+        # The images still in flight were taken after this one: the next loss starts at the first.
+        self.lost_since = self.queue[0].capture_time if self.queue else self.next_capture
         self.anchor = anchor_camera * fitted
         self.current = image
         return True
@@ -219,6 +235,8 @@ class SampledCamera:
         fitted = guess * error
         if not np.all(np.isfinite(fitted.homogeneous)):
             raise np.linalg.LinAlgError("the pose fit did not converge")
+        if np.any(self.camera.depths(self._homogeneous[mask] @ fitted.homogeneous[:3].T) <= 0.0):
+            raise np.linalg.LinAlgError("the fitted pose puts a seen point behind the camera")
         return fitted
 
     def predicted_pose(self, camera_pose: pin.SE3, estimate: pin.SE3) -> pin.SE3:
@@ -228,8 +246,32 @@ class SampledCamera:
         return camera_pose.actInv(self.anchor)
 
     def lost_for(self, t: float) -> float:
-        """How long the images have been unusable at time t [s] (0 when they are not)."""
-        return 0.0 if self.lost_since is None else t - self.lost_since
+        """How long no usable image has come at time t [s]: since the capture of the first
+        image after the last usable one (0 while that image is not yet taken)."""
+        return max(0.0, t - self.lost_since)
+
+    def watch(self, t: float) -> float:
+        """``lost_for(t)`` at a control instant, kept in ``longest_gap``."""
+        lost = self.lost_for(t)
+        self.longest_gap = max(self.longest_gap, lost)
+        return lost
+
+    def loss_reason(self) -> str:
+        """What the images since the last usable one lacked, for the feature-loss message."""
+        if self.problem == "features":
+            return (
+                f"the camera has seen fewer than {MIN_FEATURES} of the {self.k} feature points "
+                "(the target left the image or went behind the camera)"
+            )
+        if self.problem == "fit":
+            return (
+                f"every pose fit failed (camera.pixel_noise = {self.pixel_noise:g} m on "
+                "each image coordinate)"
+            )
+        return (
+            f"no image has arrived (camera.latency = {self.latency:g} s, camera.rate = "
+            f"{self.rate:g} Hz)"
+        )
 
     def image_age(self, t: float) -> float:
         """Time since the capture of the image the prediction comes from [s] (NaN: none)."""
@@ -271,6 +313,7 @@ def run_sampled(sim, progress=False):
     disturbance = sim.disturbance
     zero = np.zeros(robot.nv)
     dissipated = supplied = supplied_abs = 0.0
+    walls = bool(sim.obstacles)
     bar = _progress_bar(progress, steps)
     start = time.perf_counter()
     V0 = None
@@ -293,13 +336,12 @@ def run_sampled(sim, progress=False):
             if cam.due(t, h):
                 cam.capture(t, g_co, g_wc)
             cam.update(t, g_wc, g)
-            lost = cam.lost_for(t)
+            lost = cam.watch(t)
             if lost > sim.feature_loss_timeout:
                 raise FeatureLossError(
-                    f"t = {t:.4f} s: the camera has seen fewer than {MIN_FEATURES} of the "
-                    f"{k_pts} feature points for {lost:.3f} s, longer than "
-                    f"simulation.feature_loss_timeout = {sim.feature_loss_timeout:g} s "
-                    "(the target left the image or went behind the camera)"
+                    f"t = {t:.4f} s: no usable image for {lost:.3f} s, longer than "
+                    f"simulation.feature_loss_timeout = {sim.feature_loss_timeout:g} s: "
+                    + cam.loss_reason()
                 )
             measurement = controller.estimator.measure(cam.predicted_pose(g_wc, g))
             out = controller.compute(state, measurement, g, commit=True)
@@ -313,7 +355,9 @@ def run_sampled(sim, progress=False):
             if not static:
                 V_wo = sim.motion.body_velocity(t, sim.world_object_pose)
                 supply += controller.estimation_supply(g_ee, V_wo)
-            if k % sim.record_every == 0 or k == steps:
+            rec.track(t, q, dq, out, V, V - V0 + dissipated - supplied, g_co, g, g_wc)
+            stop = sim._stop(t, dq, V, V0, supplied_abs, out)
+            if k % sim.record_every == 0 or k == steps or stop is not None:
                 i = rec.i
                 rec.record(t, q, dq, out, V, supply, dissipated, supplied, g_co, g, g_wc)
                 extra["visible_features"][i] = int(cam._visible.sum())
@@ -321,7 +365,8 @@ def run_sampled(sim, progress=False):
                 extra["features_measured"][i] = (
                     cam.current.features if cam.current is not None else np.nan
                 )
-            sim._check(t, dq, V, V0, supplied_abs, out)
+            if stop is not None:
+                raise stop
             if k == steps:
                 break
             tau = out.torque
@@ -345,6 +390,12 @@ def run_sampled(sim, progress=False):
                     raise DivergenceError(
                         sim._divergence_message(ts + h, "the state became non-finite")
                     )
+                if i < n_sub - 1:  # the extrema between control instants (the next one tracks the last)
+                    if walls:
+                        points = robot.joint_positions(q)
+                        rec.track_state(q, dq, points[:-1], points[-1])
+                    else:
+                        rec.track_state(q, dq)
             g = g * pin.exp6(T * out.estimate_velocity)
             dissipated += T * out.dissipation
             supplied += T * supply
@@ -371,6 +422,9 @@ def run_sampled(sim, progress=False):
         seed=cam.seed,
         images=cam.images,
         unusable_images=cam.unusable,
+        usable_images=cam.usable,
+        # Measured as for feature_loss_timeout, up to where the run ended.
+        longest_image_gap=max(cam.longest_gap, cam.lost_for(k * T)),
         events=list(cam.events),
     )
     return finish(result, status, message, error)

@@ -165,3 +165,47 @@ def test_plant_mass_scale_scales_the_dynamics(panda):
     assert build_experiment(cfg).simulation.plant.total_mass() == pytest.approx(
         1.2 * build_experiment(cfg).robot.total_mass()
     )
+
+
+@pytest.mark.parametrize(
+    "extra, reason",
+    [
+        (["camera.latency=1"], "no image has arrived (camera.latency = 1 s"),  # longer than the run
+        (["camera.pixel_noise=1"], "every pose fit failed (camera.pixel_noise = 1 m"),
+    ],
+    ids=["never-arrives", "fits-fail"],
+)
+def test_no_usable_image_counts_toward_the_feature_loss_timeout(extra, reason):
+    result = run([*SAMPLED, *extra])
+    assert result.status == "target_lost" and reason in result.message
+    assert "no usable image for 0.101 s, longer than simulation.feature_loss_timeout = 0.1 s" in result.message
+    metrics = result.metrics()
+    assert metrics["usable_images"] == 0 and metrics["longest_image_gap"] == pytest.approx(0.101)
+    # One image a control period; the last arrived at the instant the run stopped, unsampled.
+    assert metrics["images"] == (0 if "latency" in extra[0] else len(result) + 1)
+
+
+@pytest.mark.parametrize("extra, gap", [(["camera.latency=0.05"], 0.05), (["camera.rate=5"], 0.0)])
+def test_a_late_or_slow_camera_within_the_timeout_completes(extra, gap):
+    result = run([*SAMPLED, *extra])
+    metrics = result.metrics()
+    assert result.complete and metrics["usable_images"] == metrics["images"] > 0
+    assert metrics["longest_image_gap"] == pytest.approx(gap, abs=1.5e-3)
+
+
+def test_the_run_summary_reports_the_usable_images(tmp_path):
+    import subprocess
+    import sys
+
+    sets = ["simulation.duration=0.1", *SAMPLED, "camera.latency=0.02"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "pbvs_redundant", "run", SIM1, "--out", str(tmp_path), "--no-figures",
+         *(a for s in sets for a in ("--set", s))],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "complete, 0.1 s simulated" in proc.stdout
+    # The gap runs from the capture of the image after the newest usable one: latency - 1 ms.
+    assert "81 of 81 images usable, longest gap 0.019 s" in proc.stdout
+    metrics = json.loads((tmp_path / "paper_sim1_obstacle" / "metrics.json").read_text())
+    assert metrics["usable_images"] == 81 and metrics["longest_image_gap"] == pytest.approx(0.019)
