@@ -179,7 +179,12 @@ def track_output(ext, t, packed, n, H_co, H_bar, D_inv, V, residual):
     else:
         _above(ext, _X_DV, V - ext[_X_LASTV])
     ext[_X_LASTV] = V
-    _above(ext, _X_RES, abs(residual))
+    # NaN here means undefined (a law without a dissipation rate), and stays so, as in numpy.
+    res = abs(residual)
+    if ext[_X_EVAL] == 0.0 or res != res:
+        ext[_X_RES] = res
+    elif res > ext[_X_RES]:
+        ext[_X_RES] = res
     ext[_X_EVAL] += 1.0
     ext[_X_TIME] = t
 

@@ -538,7 +538,9 @@ class _Recorder:
             else None
         )
         # The walls as {x : n . x = c} for loop_kernel.track_walls.
-        self._wall_planes = None if self._walls is None else (self._walls[1], np.sum(self._walls[0] * self._walls[1], 1))
+        self._wall_planes = (
+            None if self._walls is None else (self._walls[1], np.sum(self._walls[0] * self._walls[1], axis=1))
+        )
 
     def track(self, t, q, dq, out: ControlOutput, V, residual, g_co, g_bar, camera_pose) -> None:
         """Take one evaluation of the law at time t into the run-wide extrema (every step)."""
