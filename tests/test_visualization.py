@@ -332,9 +332,9 @@ def test_external_references_finds_fetchable_urls():
     assert external_references("x = a // comment about example.com\n") == []
 
 
-def test_missing_meshcat_names_the_extra(planar, monkeypatch):
+def test_missing_meshcat_says_how_to_reinstall(planar, monkeypatch):
     monkeypatch.setitem(sys.modules, "meshcat", None)
-    with pytest.raises(ViewerDependencyError, match=r"pbvs_redundant\[viz\]"):
+    with pytest.raises(ViewerDependencyError, match=r"a dependency of pbvs_redundant.*pip install -e '\.\[full\]'"):
         SceneViewer(planar.robot, planar.camera, POINTS, planar.reference)
 
 
