@@ -32,6 +32,10 @@ class ConfigError(PbvsError, ValueError):
     """An experiment configuration that does not validate (the message names the key path)."""
 
 
+class ResultError(PbvsError, ValueError):
+    """A result folder or file that cannot be read: missing, truncated, corrupt or inconsistent."""
+
+
 class SimulationError(PbvsError, RuntimeError):
     """A simulation that had to stop; ``result`` holds the recorded prefix when there is one."""
 

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .exceptions import PbvsError
+from .exceptions import ResultError
 
 __all__ = ["Result"]
 
@@ -296,19 +296,20 @@ class Result:
 
     @classmethod
     def load(cls, directory: str | os.PathLike) -> Result:
-        """Read a result written by ``save``."""
+        """Read a result written by ``save``.
+
+        Raises:
+            ResultError: ``directory`` is not a folder, or its ``result.npz`` or
+                ``result.json`` is missing, truncated, corrupt or not what ``save``
+                writes; the message names the file and what is wrong. (A folder without
+                ``result.json`` was not completely written: its status is unknown.)
+        """
         directory = os.fspath(directory)
-        npz = os.path.join(directory, "result.npz")
-        if not os.path.isfile(npz):
-            raise PbvsError(f"{directory!r} holds no result.npz")
-        with np.load(npz) as data:
-            arrays = {k: data[k] for k in data.files}
-        meta_path = os.path.join(directory, "result.json")
-        meta = {"status": "complete", "message": "", "metadata": {}}
-        if os.path.isfile(meta_path):
-            with open(meta_path) as fh:
-                meta = json.load(fh)
-        return cls(arrays, meta.get("metadata"), meta.get("status", "complete"), meta.get("message", ""))
+        if not os.path.isdir(directory):
+            raise ResultError(f"{directory}: no such result folder")
+        arrays = _load_arrays(os.path.join(directory, "result.npz"))
+        status, message, metadata = _load_meta(os.path.join(directory, "result.json"))
+        return cls(arrays, metadata, status, message)
 
     def __repr__(self) -> str:
         t = self.arrays.get("t")
@@ -329,6 +330,73 @@ def json_number(value: float):
     if value in (float("inf"), float("-inf")):
         return "inf" if value > 0 else "-inf"
     return value
+
+
+def _missing(path: str) -> ResultError:
+    return ResultError(
+        f"{path}: missing; a result folder holds result.npz and result.json "
+        "(Result.save writes both), so this one was not completely written"
+    )
+
+
+def _load_arrays(path: str) -> dict[str, np.ndarray]:
+    """The arrays of a ``result.npz``, all read (so a damaged member is found now)."""
+    if not os.path.isfile(path):
+        raise _missing(path)
+    try:
+        data = np.load(path)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a lone .npy array
+            raise ResultError(f"{path}: not an .npz archive of arrays")
+        with data:
+            arrays = {k: data[k] for k in data.files}
+    except ResultError:
+        raise
+    # Whatever numpy, zipfile or zlib raise on a damaged file (BadZipFile, zlib.error,
+    # EOFError, ValueError on a bad header, MemoryError on an absurd shape, ...).
+    except Exception as exc:  # noqa: BLE001
+        raise ResultError(
+            f"{path}: cannot be read, the file is truncated or corrupt "
+            f"({type(exc).__name__}: {' '.join(str(exc).split())})"
+        ) from None
+    t = arrays.get("t")
+    if t is None or t.ndim != 1:
+        got = "no array t" if t is None else f"t of shape {t.shape}"
+        raise ResultError(f"{path}: expected the sample times t (N,), found {got}")
+    for key, value in arrays.items():
+        if value.ndim == 0 or value.shape[0] != len(t):
+            raise ResultError(
+                f"{path}: array {key!r} has shape {value.shape}, expected {len(t)} samples "
+                "(as t) along its first axis"
+            )
+    return arrays
+
+
+def _load_meta(path: str) -> tuple[str, str, dict]:
+    """Status, message and metadata from a ``result.json``."""
+    if not os.path.isfile(path):
+        raise _missing(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            meta = json.load(fh)
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError
+        raise ResultError(
+            f"{path}: not valid JSON, the file is truncated or corrupt ({exc})"
+        ) from None
+    if not isinstance(meta, dict):
+        raise ResultError(
+            f"{path}: expected an object with status, message and metadata, "
+            f"got {type(meta).__name__}"
+        )
+    status = meta.get("status")
+    if status not in STATUSES:
+        raise ResultError(f"{path}: status {status!r} is not one of {', '.join(STATUSES)}")
+    message = meta.get("message", "")
+    if not isinstance(message, str):
+        raise ResultError(f"{path}: message must be text, got {type(message).__name__}")
+    metadata = meta.get("metadata") or {}
+    if not isinstance(metadata, dict):
+        raise ResultError(f"{path}: metadata must be an object, got {type(metadata).__name__}")
+    return status, message, metadata
 
 
 def _json_default(obj):
