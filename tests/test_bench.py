@@ -85,6 +85,9 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
     loops = [sims[k]["loop"] for k in ("sim1_like_planar", "panda_tracking")]
     assert loops == ["compiled" if compiled else "python"] * 2
     assert res["memory"]["peak_rss_mib"] > 0 and res["memory"]["status"] == "complete"
-    assert len(res["targets"]) == 6 and all(isinstance(t["met"], bool) for t in res["targets"])
+    assert len(res["targets"]) == 7 and all(isinstance(t["met"], bool) for t in res["targets"])
+    assert any("build_experiment" in t["target"] for t in res["targets"])  # robot loading (issue 11)
+    for r in res["steps"]:
+        assert 0 < r["input_checks_us"] < r["step_us"]
     md = (out / "results.md").read_text()
     assert res["machine"]["cpu"] in md and "Targets" in md

@@ -81,8 +81,9 @@ def test_mutations_are_valid_or_config_errors(path, value):
     st.sampled_from(["dynamic", "svd"]),
     st.sampled_from(["none", "posture", "manipulability", "joint_limits"]),
     st.floats(1e-4, 1e-2),
+    st.integers(1, 500),
 )
-def test_random_valid_configs_load(K_c, K_xi, W, q0, nullspace, secondary, dt):
+def test_random_valid_configs_load(K_c, K_xi, W, q0, nullspace, secondary, dt, steps):
     raw = copy.deepcopy(BASE)
     raw["controller"].update(K_c=K_c, K_xi=K_xi, W_c=[W, W / 2], nullspace=nullspace)
     raw["robot"]["q0"] = q0
@@ -90,6 +91,7 @@ def test_random_valid_configs_load(K_c, K_xi, W, q0, nullspace, secondary, dt):
     if secondary == "posture":
         raw["secondary"]["q_ref"] = [0.0, 0.5, 0.0, 0.0]
     raw["simulation"]["dt"] = dt
+    raw["simulation"]["duration"] = steps * dt  # a whole number of steps
     config = validate_config(raw)
     assert np.allclose(config["robot"]["q0"], q0)
     assert validate_config(config) == config
