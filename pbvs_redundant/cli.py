@@ -428,17 +428,23 @@ def _load_run_folder(directory: str):
             f"{directory}: holds no config.resolved.yaml (is it a folder written by run?)"
         )
     try:
-        result = Result.load(directory)
+        result = Result.load(directory)  # ResultError names a missing or damaged file
         experiment = build_experiment(load_config(config_path))
     except PbvsError as exc:
         raise InputError(str(exc)) from exc
+    if len(result) == 0:
+        raise InputError(f"{directory}: the result holds no samples, there is nothing to play")
     return result, experiment
+
+
+#: Frame rate of the animation ``view`` serves [1/s].
+VIEW_FPS = 30.0
 
 
 def _cmd_view(args) -> int:
     import time
 
-    from .visualization._server import check_loopback
+    from .visualization._server import check_listen, check_loopback
 
     try:
         check_loopback(args.host)
@@ -453,22 +459,42 @@ def _cmd_view(args) -> int:
             f"--serve-for: expected a positive number of seconds, got {args.serve_for:g}"
         )
     _check_viewer_dependency("view")
+    # What the server would meet: an address this machine lacks, a port in use.
+    try:
+        check_listen(args.host)
+    except ValueError as exc:
+        raise InputError(f"--host: {exc}") from None
+    if args.port is not None:
+        try:
+            check_listen(args.host, args.port)
+        except ValueError as exc:
+            raise InputError(f"--port: {exc}") from None
     result, experiment = _load_run_folder(args.result_dir)
+    from .exceptions import ConfigError, StateError
     from .visualization import serve_result
+    from .visualization.meshcat_viewer import animation_frames
 
-    viewer = serve_result(
-        result,
-        experiment.robot,
-        experiment.camera,
-        experiment.simulation.points,
-        experiment.controller.reference_pose,
-        experiment.obstacles,
-        host=args.host,
-        port=args.port,
-        speed=args.speed,
-        open_browser=args.open,
-        block=False,
-    )
+    try:
+        animation_frames(float(result.t[-1] - result.t[0]), VIEW_FPS, args.speed, "--speed")
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    try:
+        viewer = serve_result(
+            result,
+            experiment.robot,
+            experiment.camera,
+            experiment.simulation.points,
+            experiment.controller.reference_pose,
+            experiment.obstacles,
+            host=args.host,
+            port=args.port,
+            fps=VIEW_FPS,
+            speed=args.speed,
+            open_browser=args.open,
+            block=False,
+        )
+    except (ConfigError, StateError) as exc:  # a port taken since the check, a result of another arm
+        raise InputError(str(exc)) from None
     try:
         if args.serve_for is None:
             print("  Ctrl-C stops the server")

@@ -8,6 +8,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -155,3 +156,130 @@ def test_view_serve_for_returns_on_its_own(panda_run, capsys):
     code, out, _ = run_cli(capsys, "view", str(folder), "--serve-for", "0.5", "--speed", "2")
     assert code == 0 and "http://127.0.0.1:" in out and "serving for 0.5 s" in out
     assert time.monotonic() - started < 60
+
+
+# ---------------------------------------------------------------------------- view: the server
+def _view(folder, *args):
+    """``view`` as a user starts it, in a subprocess with pipes."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "pbvs_redundant", "view", str(folder), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+
+
+def _wait_for_url(proc, timeout=90.0) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        match = URL.search(line)
+        if match:
+            return match.group(1)
+    raise AssertionError(proc.stderr.read() if proc.poll() is not None else "no URL")
+
+
+def _listening(host: str, port: int) -> bool:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as sock:
+        sock.settimeout(1.0)
+        return sock.connect_ex((host, port)) == 0
+
+
+def _busy_port():
+    """A socket listening on a free port of 127.0.0.1, and that port."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen()
+    return sock, sock.getsockname()[1]
+
+
+def _has_ipv6_loopback() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6) as sock:
+            sock.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGHUP], ids=["SIGKILL", "SIGHUP"])
+def test_the_server_stops_when_view_is_killed(panda_run, sig):
+    """However ``view`` dies, its meshcat server stops listening within seconds."""
+    _, folder = panda_run
+    proc = _view(folder)
+    try:
+        url = _wait_for_url(proc)
+        port = int(re.search(r":(\d+)/", url).group(1))
+        assert _listening("127.0.0.1", port)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=10) == -sig
+        deadline = time.monotonic() + 5.0
+        while _listening("127.0.0.1", port) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _listening("127.0.0.1", port), f"port {port} still listens after {sig!r}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_a_port_in_use_is_an_input_error_naming_it(panda_run):
+    _, folder = panda_run
+    busy, port = _busy_port()
+    with busy:
+        proc = subprocess.run(
+            [sys.executable, "-m", "pbvs_redundant", "view", str(folder), "--port", str(port)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr == (
+        f"pbvs-redundant: error: --port: port {port} on 127.0.0.1 is in use (Address already "
+        "in use): choose another port, or none to take the first free one from 7000\n"
+    )
+    assert proc.stdout == ""
+
+
+@pytest.mark.skipif(not _has_ipv6_loopback(), reason="this machine has no IPv6 loopback")
+def test_view_serves_on_the_ipv6_loopback(panda_run):
+    _, folder = panda_run
+    proc = _view(folder, "--host", "::1", "--serve-for", "120")
+    try:
+        url = _wait_for_url(proc)
+        assert url.startswith("http://[::1]:"), url
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert b"meshcat" in page.read().lower()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        assert not _listening("::1", int(re.search(r":(\d+)/", url).group(1)))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_view_refuses_a_speed_with_too_many_frames(panda_run):
+    """The bound comes from the frame count: duration x fps / MAX_ANIMATION_FRAMES."""
+    from pbvs_redundant.visualization.meshcat_viewer import MAX_ANIMATION_FRAMES
+
+    _, folder = panda_run
+    proc = subprocess.run(
+        [sys.executable, "-m", "pbvs_redundant", "view", str(folder), "--speed", "1e-9"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("pbvs-redundant: error: --speed 1e-09 makes 9000000001 ")
+    assert f"more than the {MAX_ANIMATION_FRAMES} an animation can hold" in proc.stderr
+    slowest = float(re.search(r"expected a --speed >= (\S+)$", proc.stderr).group(1))
+    assert slowest == pytest.approx(0.3 * 30 / MAX_ANIMATION_FRAMES, rel=2e-3)

@@ -558,3 +558,89 @@ def test_two_servers_get_their_own_ports():
             second.close()
     finally:
         first.close()
+
+
+def _has_ipv6_loopback() -> bool:
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6) as sock:
+            sock.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/net/tcp6")
+@pytest.mark.skipif(not _has_ipv6_loopback(), reason="this machine has no IPv6 loopback")
+def test_server_on_ipv6_loopback_listens_there_only(planar):
+    """host ::1: both sockets on ::1 alone, bracketed URLs, and a scene that really loads."""
+    viewer = serve_result(
+        planar.result,
+        planar.robot,
+        planar.camera,
+        POINTS,
+        planar.reference,
+        host="::1",
+        block=False,
+        out=open(os.devnull, "w"),
+    )
+    try:
+        assert viewer.url.startswith("http://[::1]:"), viewer.url
+        assert viewer.server.zmq_url.startswith("tcp://[::1]:"), viewer.server.zmq_url
+        deadline = time.time() + 10
+        while (
+            len(addresses := _listening_addresses(viewer.server.process.pid)) < 2
+            and time.time() < deadline
+        ):
+            time.sleep(0.1)
+        assert len(addresses) >= 2, addresses  # the web and the ZeroMQ port
+        assert set(addresses) == {"00000000000000000000000001000000"}, addresses  # ::1
+        with urllib.request.urlopen(viewer.url, timeout=10) as page:
+            assert b"MeshCat" in page.read()
+        html = viewer.static_html()  # a round trip through the IPv6 ZeroMQ socket
+        assert any(c["type"] == "set_animation" for c in scene_commands(html))
+    finally:
+        viewer.close()
+    assert not viewer.server.alive
+
+
+def test_a_server_that_cannot_start_says_why(planar):
+    """The server's own reason reaches the caller: a port in use is named with its number."""
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        started = time.monotonic()
+        with pytest.raises(pb.ConfigError) as info:
+            MeshcatServer(port=port)
+    assert str(info.value) == (
+        f"port {port} on 127.0.0.1 is in use (Address already in use): choose another port, "
+        "or none to take the first free one from 7000"
+    )
+    assert time.monotonic() - started < 20
+
+
+def test_too_many_animation_frames_are_refused_before_any_is_built(planar):
+    """The slowest valid speed follows from the frame count of the run and the frame rate."""
+    from pbvs_redundant.visualization.meshcat_viewer import MAX_ANIMATION_FRAMES, animation_frames
+
+    t = planar.result["t"]
+    duration = float(t[-1] - t[0])
+    with pytest.raises(pb.ConfigError) as info:
+        SceneViewer._frame_samples(t, 30.0, 1e-9)
+    message = str(info.value)
+    assert message.startswith("speed 1e-09 makes ") and "expected a speed >= " in message
+    slowest = float(message.rsplit(">= ", 1)[1])
+    assert animation_frames(duration, 30.0, slowest) <= MAX_ANIMATION_FRAMES
+    with pytest.raises(pb.ConfigError):
+        animation_frames(duration, 30.0, 0.99 * slowest)
+    # A higher frame rate needs a proportionally faster speed; the count is what is built.
+    with pytest.raises(pb.ConfigError):
+        SceneViewer._frame_samples(t, 60.0, slowest)
+    idx, _ = SceneViewer._frame_samples(t, 30.0, 0.01)
+    assert len(idx) <= animation_frames(duration, 30.0, 0.01) <= len(idx) + 1
+    with pytest.raises(pb.ConfigError):
+        SceneViewer._frame_samples(t, 30.0, 5e-324)  # the time step underflows to 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
+import math
 import os
 import re
 import subprocess
@@ -81,6 +82,14 @@ MESHCAT_FIELD_OF_VIEW = 75.0
 #: How long a meshcat server may take to start and to answer one request [s].
 SERVER_START_TIMEOUT = 30.0
 SERVER_REPLY_TIMEOUT = 120.0
+#: How long a meshcat server may take to exit once it failed or was told to stop [s].
+SERVER_EXIT_TIMEOUT = 5.0
+
+#: Most frames an animation may hold. A frame of the Panda scene takes ~0.7 ms to build
+#: and pack and ~13 KB of memory at the peak, and sends 1.5 KB to the browser (measured):
+#: 10**5 frames, 55 min of playback at 30 fps, take over a minute, ~1.3 GB here and a
+#: 150 MB message there. A speed that needs more is a slip, not a slow motion.
+MAX_ANIMATION_FRAMES = 100_000
 
 #: XML namespace names: identifiers written as URLs that a browser never fetches.
 XML_NAMESPACES = (
@@ -124,7 +133,9 @@ class MeshcatServer:
     """A meshcat server in a child process, listening on a loopback address only.
 
     meshcat's own ``Visualizer()`` starts a server whose web port listens on every
-    interface; this one pins both the web and the ZeroMQ socket to ``host``.
+    interface; this one pins both the web and the ZeroMQ socket to ``host``. The server
+    exits when this process ends, however it ends (SIGKILL included): it watches a pipe
+    whose write end only this process holds.
 
     Args:
         host: Loopback address (``127.0.0.1``, ``::1`` or ``localhost``).
@@ -133,7 +144,15 @@ class MeshcatServer:
 
     Attributes:
         zmq_url: Where Python clients send commands (``tcp://127.0.0.1:6000``).
-        web_url: What a browser opens (``http://127.0.0.1:7000/static/``).
+        web_url: What a browser opens (``http://127.0.0.1:7000/static/``,
+            ``http://[::1]:7000/static/``).
+
+    Raises:
+        ConfigError: ``host`` is not a loopback address, or the server cannot listen on
+            it or on ``port`` (the server's own message: a port in use, an address this
+            machine lacks).
+        ViewerError: The server exited for another reason (its message), or did not
+            report its URLs within ``timeout``.
     """
 
     def __init__(
@@ -148,47 +167,69 @@ class MeshcatServer:
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
         args = [sys.executable, "-u", _SERVER_SCRIPT, "--host", self.host]
+        args += ["--parent", str(os.getpid())]
         if port is not None:
             args += ["--port", str(int(port))]
         # A session of its own: Ctrl-C in a terminal reaches the parent, which closes us.
+        # stdin is the pipe the server watches: it reaches EOF when this process dies.
         self.process = subprocess.Popen(
             args,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             start_new_session=True,
         )
         atexit.register(self.close)
+        urls = self._read_urls(timeout)
+        if "zmq_url" not in urls or "web_url" not in urls:
+            self._fail_start(timeout)
+        self.zmq_url = urls["zmq_url"]
+        self.web_url = urls["web_url"]
+
+    def _read_urls(self, timeout: float) -> dict[str, str]:
+        """The ``key=value`` lines the server prints once it listens (fewer if it exits)."""
         lines: list[str] = []
 
-        def read_urls():
+        def read():
             for _ in range(2):
                 line = self.process.stdout.readline().decode("utf-8", "replace").strip()
                 if not line:
                     return
                 lines.append(line)
 
-        reader = threading.Thread(target=read_urls, daemon=True)
+        reader = threading.Thread(target=read, daemon=True)
         reader.start()
         reader.join(timeout)
-        urls = dict(line.split("=", 1) for line in lines if "=" in line)
-        if "zmq_url" not in urls or "web_url" not in urls:
-            self.close()
-            err = self._stderr()
-            raise ViewerError(
-                f"the meshcat server did not start within {timeout:g} s "
-                f"(exit code {self.process.poll()}): {err or 'no error output'}"
-            )
-        self.zmq_url = urls["zmq_url"]
-        self.web_url = urls["web_url"]
+        return dict(line.split("=", 1) for line in lines if "=" in line)
 
-    def _stderr(self) -> str:
-        if self.process.poll() is None:
-            return ""
+    def _fail_start(self, timeout: float):
+        """Stop the server that did not start and raise what it said."""
+        from ._server import EXIT_ADDRESS
+
         try:
-            return self.process.stderr.read().decode("utf-8", "replace").strip()[-2000:]
+            code = self.process.wait(timeout=SERVER_EXIT_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self.close()
+            raise ViewerError(
+                f"the meshcat server on {self.host} did not report its URLs within {timeout:g} s"
+            ) from None
+        message = self._last_error_line()
+        self.close()
+        if code == EXIT_ADDRESS:
+            raise ConfigError(message)
+        raise ViewerError(
+            f"the meshcat server on {self.host} exited with code {code} before listening: "
+            f"{message or 'no error output'}"
+        )
+
+    def _last_error_line(self) -> str:
+        """The last line the (exited) server wrote on stderr: what went wrong."""
+        try:
+            text = self.process.stderr.read().decode("utf-8", "replace")
         except (OSError, ValueError):
             return ""
+        lines = [line.strip() for line in text.splitlines() if line.strip()]
+        return lines[-1][-500:] if lines else ""
 
     @property
     def alive(self) -> bool:
@@ -200,29 +241,53 @@ class MeshcatServer:
         import zmq
 
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
-            vis = meshcat.Visualizer(zmq_url=self.zmq_url)
-        vis.window.zmq_socket.setsockopt(zmq.RCVTIMEO, int(SERVER_REPLY_TIMEOUT * 1000))
-        vis.window.zmq_socket.setsockopt(zmq.LINGER, 0)
-        return vis
+            try:
+                window = _window_class()(self.zmq_url, start_server=False, server_args=[])
+            except zmq.Again:
+                raise ViewerError(
+                    f"the meshcat server did not answer within {SERVER_REPLY_TIMEOUT:g} s "
+                    "while connecting"
+                ) from None
+        return meshcat.Visualizer(window=window)
 
     def close(self) -> None:
         """Stop the server process (only the one this object started)."""
         atexit.unregister(self.close)
         proc = self.process
+        if proc.stdin is not None and not proc.stdin.closed:
+            with contextlib.suppress(OSError):
+                proc.stdin.close()
         if proc.poll() is None:
             proc.terminate()
             try:
-                proc.wait(timeout=5.0)
+                proc.wait(timeout=SERVER_EXIT_TIMEOUT)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
         for stream in (proc.stdout, proc.stderr):
-            if stream is not None and not stream.closed and proc.poll() is not None:
+            if stream is not None and not stream.closed:
                 stream.close()
 
     def __repr__(self) -> str:
         state = "running" if self.alive else "stopped"
         return f"MeshcatServer({getattr(self, 'web_url', '?')!r}, {state})"
+
+
+def _window_class():
+    """meshcat's client window with a socket that times out and may connect over IPv6."""
+    import zmq
+    from meshcat.visualizer import ViewerWindow
+
+    class Window(ViewerWindow):
+        def connect_zmq(self):
+            sock = self.context.socket(zmq.REQ)
+            sock.setsockopt(zmq.IPV6, 1)  # tcp://[::1]:port; IPv4 addresses work as before
+            sock.setsockopt(zmq.RCVTIMEO, int(SERVER_REPLY_TIMEOUT * 1000))
+            sock.setsockopt(zmq.LINGER, 0)
+            sock.connect(self.zmq_url)
+            self.zmq_socket = sock
+
+    return Window
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -280,6 +345,26 @@ def _place(node, T: np.ndarray, scale=None) -> None:
         T = T.copy()
         T[:3, :3] = T[:3, :3] * np.asarray(scale, dtype=float)[None, :]
     node.set_transform(T)
+
+
+def animation_frames(duration: float, fps: float, speed: float, name: str = "speed") -> int:
+    """How many frames (at most) animate a ``duration`` [s] run at ``fps``, ``speed`` x real time.
+
+    ConfigError, naming ``name`` and the slowest valid speed, if that is more than
+    ``MAX_ANIMATION_FRAMES`` (``speed`` and ``fps`` are positive and finite).
+    """
+    frames = float(duration) * fps / speed + 1.0  # inf for a speed that underflows
+    if frames > MAX_ANIMATION_FRAMES:
+        slowest = float(duration) * fps / (MAX_ANIMATION_FRAMES - 1)
+        digits = math.floor(math.log10(slowest)) - 2  # 3 significant digits, rounded up
+        slowest = math.ceil(slowest / 10.0**digits) * 10.0**digits
+        count = f"{math.ceil(frames)}" if frames < 1e15 else f"{frames:.3g}"
+        raise ConfigError(
+            f"{name} {speed:g} makes {count} animation frames of the {duration:g} s run "
+            f"at {fps:g} fps, more than the {MAX_ANIMATION_FRAMES} an animation can hold: "
+            f"expected a {name} >= {slowest:.3g}"
+        )
+    return math.ceil(float(duration) * fps / speed) + 1
 
 
 def external_references(html: str) -> list[str]:
@@ -403,7 +488,11 @@ class SceneViewer:
         self.server = None
         if viewer is None:
             self.server = MeshcatServer(host, port)
-            viewer = self.server.visualizer()
+            try:
+                viewer = self.server.visualizer()
+            except BaseException:
+                self.server.close()
+                raise
         self.viewer = viewer
         self.pinocchio_visualizer = None
         self._framed = False
@@ -747,6 +836,7 @@ class SceneViewer:
         if not (np.isfinite(speed) and speed > 0):
             raise ConfigError(f"speed must be positive, got {speed}")
         t0, t1 = float(t[0]), float(t[-1])
+        animation_frames(t1 - t0, fps, speed)
         times = t0 + np.arange(0.0, max(t1 - t0, 0.0), speed / fps)
         if len(times) == 0 or times[-1] < t1 - 1e-9:
             times = np.append(times, t1)
