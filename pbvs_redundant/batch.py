@@ -86,8 +86,9 @@ from .config import (
     set_key_path,
     validate_config,
 )
-from .exceptions import ConfigError, PbvsError, SimulationError
+from .exceptions import ConfigError, PbvsError, ResultError, SimulationError
 from .output import atomic_directory, check_output, write_run
+from .result import Result
 from .robot import file_digest
 
 __all__ = [
@@ -120,8 +121,9 @@ HASH_LENGTH = 10
 _LABEL_CHARS = r"[^A-Za-z0-9_.,=+-]+"
 _LABEL_LENGTH = 80
 _FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
-#: Files a finished run folder holds (written last by ``write_run`` and renamed into place).
-FINISHED_MARKERS = ("metrics.json", "result.json")
+#: Files every run folder holds (``write_run`` writes them; the folder is renamed into
+#: place once complete). A finished folder has all of them, readable (``_folder_problem``).
+FINISHED_MARKERS = ("result.npz", "result.json", "metrics.json", "config.resolved.yaml")
 LOCK_NAME = ".batch.lock"
 SUMMARY_NAME = "summary.csv"
 PLOTS_DIR = "summary"
@@ -387,7 +389,7 @@ def metric_names() -> tuple[tuple[str, ...], str]:
 
     Derived from the code that writes them (``Result.metrics`` and
     ``output.tracking_metrics``, as ``write_run`` calls them), on a small made-up result
-    that has every optional series (walls, joint limits, a moving target) so that every
+    that has every optional series (walls, joint limits, a moving target, a sampled camera) so that every
     metric that some run can have is there. Lists and flags are left out: they are not
     plotted.
     """
@@ -405,8 +407,10 @@ def metric_names() -> tuple[tuple[str, ...], str]:
         "min_obstacle_distance": ones(), "joint_limit_distance": ones(),
     }  # fmt: skip
     motion = {"type": "line", "duration": 2.0 * SETTLING_TIME, "time_scale": 1.0}
+    # The sampled mode's camera counts too (images, usable_images, longest_image_gap).
     meta = {"reference_pose": np.eye(4).tolist(), "wall_time": 1.0,
-            "config": {"target": {"motion": motion}}}  # fmt: skip
+            "config": {"target": {"motion": motion}},
+            "images": 1, "usable_images": 1, "longest_image_gap": 0.0}  # fmt: skip
     result = Result(arrays, meta)
     after = result.metrics(after=motion["duration"])
     timed = [m for m in after if m not in result.metrics()]
@@ -877,13 +881,28 @@ class BatchResult:
         return [r for r in self.rows if r["status"] != "complete"]
 
 
-def _finished_folder(out: str, digest: str) -> str | None:
+def _finished_folder(out: str, digest: str, broken: list[str]) -> tuple[str, Result, dict] | None:
+    """The intact folder of the run ``digest`` in ``out``, its result and metrics, or None.
+
+    A folder of the run that is not intact (a file of ``FINISHED_MARKERS`` missing,
+    unreadable or corrupt) does not count as finished: ``broken`` gets a line naming it
+    and what is wrong, and the run is rerun (its new folder replaces it).
+    """
     for path in sorted(glob.glob(os.path.join(glob.escape(out), f"*-{digest}"))):
         name = os.path.basename(path)
-        if name.startswith("."):
+        if name.startswith(".") or not os.path.isdir(path):
             continue
-        if all(os.path.isfile(os.path.join(path, m)) for m in FINISHED_MARKERS):
-            return path
+        try:
+            missing = [m for m in FINISHED_MARKERS if not os.path.isfile(os.path.join(path, m))]
+            if missing:
+                raise ResultError(f"{', '.join(missing)} missing")
+            result = Result.load(path)
+            metrics = _read_metrics(path)
+        except ResultError as exc:
+            problem = str(exc).replace(path + os.sep, "")
+            broken.append(f"{name}: not intact ({problem}); running it again")
+            continue
+        return path, result, metrics
     return None
 
 
@@ -932,8 +951,16 @@ def _row(
 
 
 def _read_metrics(folder: str) -> dict:
-    with open(os.path.join(folder, "metrics.json"), encoding="utf-8") as fh:
-        return json.load(fh)
+    """The metrics.json of a run folder; ResultError if it is missing, not JSON or not an object."""
+    path = os.path.join(folder, "metrics.json")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            metrics = json.load(fh)
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError
+        raise ResultError(f"{path}: cannot be read as JSON ({exc})") from None
+    if not isinstance(metrics, dict):
+        raise ResultError(f"{path}: expected an object of metrics, got {type(metrics).__name__}")
+    return metrics
 
 
 def write_summary(rows: Sequence[Mapping], path: str) -> str:
@@ -996,7 +1023,9 @@ def run_batch(
         force: Rerun finished runs too (their folders are replaced when the new one is done).
         figures: Write each run's figures/*.png.
         progress: A tqdm bar over the runs on stderr.
-        log: Called with one line per run as it finishes.
+        log: Called with one line per run as it finishes, and first with one line per
+            run folder that is not intact (a file missing, truncated or corrupt), which
+            is rerun; without ``log`` those lines go to stderr.
         runner: The function that executes one run in a worker (``execute_run``).
 
     Raises:
@@ -1030,22 +1059,24 @@ def run_batch(
         rows: dict[int, dict] = {}
         result = BatchResult(out, [])
         todo = []
+        broken: list[str] = []
         for spec in sweep.runs:
-            folder = None if force else _finished_folder(out, spec.digest)
-            if folder is None:
+            found = None if force else _finished_folder(out, spec.digest, broken)
+            if found is None:
                 todo.append(spec)
                 continue
-            metrics = _read_metrics(folder)
+            folder, finished, metrics = found
             name = os.path.basename(folder)
+            # The status is result.json's (what Result.load reads), not a metrics default.
             rows[spec.index] = _row(
-                sweep,
-                spec,
-                name,
-                metrics.get("status", "complete"),
-                metrics.get("message", ""),
-                metrics,
+                sweep, spec, name, finished.status, finished.message, metrics
             )
             result.skipped.append(name)
+        for line in broken:  # before any run starts: these folders are about to be replaced
+            if log is not None:
+                log(line)
+            else:
+                print(f"pbvs-redundant: {line}", file=sys.stderr, flush=True)
 
         dask = _Dask(workers, scheduler) if executor == "dask" and todo else None
         bar = None

@@ -351,6 +351,7 @@ def test_shipped_sweeps_validate_and_run(path):
 def test_summary_metrics_are_those_a_run_writes(local_batch, tmp_path):
     names, timed = metric_names()
     assert {"max_control_error", "max_tracking_error", "min_obstacle_distance"} <= set(names)
+    assert {"images", "usable_images", "longest_image_gap"} <= set(names)  # the sampled mode's camera
     assert timed == "max_control_error_after_<t>s"
     # Every number in a real run's metrics.json is a valid name (none left out) ...
     _, sweep_path, out, _ = local_batch
@@ -396,3 +397,77 @@ def test_resume_reruns_the_runs_whose_urdf_changed(tmp_path):
     old = json.loads((out / first.runs[0].folder / "metrics.json").read_text())
     new = json.loads((out / edited.runs[0].folder / "metrics.json").read_text())
     assert new["max_torque"] != old["max_torque"]  # the new mass was simulated
+
+
+# ---------------------------------------------------------------------------- resume: damage
+def _spoil_npz(folder):
+    path = os.path.join(folder, "result.npz")
+    with open(path, "rb") as fh:
+        data = fh.read()
+    with open(path, "wb") as fh:
+        fh.write(data[: len(data) // 2])
+
+
+def _spoil_metrics(folder):
+    with open(os.path.join(folder, "metrics.json"), "w") as fh:
+        fh.write('{"status": "complete", "max_')
+
+
+def _drop_npz(folder):
+    os.remove(os.path.join(folder, "result.npz"))
+
+
+def _drop_result_json(folder):
+    os.remove(os.path.join(folder, "result.json"))
+
+
+def test_resume_reruns_each_folder_that_is_not_intact(tmp_path):
+    """A truncated result.npz, a broken metrics.json, a missing result.npz or result.json:
+    each such run is rerun, with a line saying so; the intact ones are kept."""
+    spec = {**SEEDED, "seeds": 5, "set": {"simulation.duration": 0.05}}
+    sweep = expand_sweep(spec, tmp_path)
+    out = tmp_path / "out"
+    run_batch(sweep, out, workers=2, figures=False)
+    damage = [_spoil_npz, _spoil_metrics, _drop_npz, _drop_result_json]
+    for spec_, spoil in zip(sweep.runs, damage, strict=False):
+        spoil(out / spec_.folder)
+    before = stamps(out)
+    lines = []
+    res = run_batch(sweep, out, workers=2, figures=False, log=lines.append)
+    damaged = [r.folder for r in sweep.runs[:4]]
+    assert sorted(res.ran) == sorted(damaged) and res.skipped == [sweep.runs[4].folder]
+    notes = [line for line in lines if "not intact" in line]
+    assert len(notes) == 4, lines
+    for name, what in zip(
+        damaged,
+        ["result.npz: cannot be read", "metrics.json: cannot be read as JSON",
+         "result.npz missing", "result.json missing"],  # fmt: skip
+        strict=True,
+    ):
+        (note,) = [n for n in notes if n.startswith(f"{name}: not intact (")]
+        assert what in note and note.endswith("; running it again"), note
+    assert lines.index(notes[-1]) < min(lines.index(f"{n}: complete") for n in damaged)
+    after = stamps(out)
+    assert after[sweep.runs[4].folder] == before[sweep.runs[4].folder]
+    for name in damaged:
+        Result.load(out / name)  # intact again
+    assert [r["status"] for r in rows(out / "summary.csv")] == ["complete"] * 5
+
+
+def test_the_command_line_says_which_folder_it_reruns(tmp_path):
+    spec = {**SEEDED, "seeds": 2, "set": {"simulation.duration": 0.05}}
+    path = write_sweep(str(tmp_path), spec)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "pbvs_redundant", "batch", path, "--out", str(out)]
+    cmd += ["--workers", "1", "--no-figures", "--quiet"]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    (broken,) = [n for n in run_folders(out) if n.startswith("seed=1-")]
+    _spoil_metrics(out / broken)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith(
+        f"pbvs-redundant: {broken}: not intact (metrics.json: cannot be read as JSON (Unterminated"
+    )
+    assert proc.stderr.endswith("); running it again\n")
+    assert json.loads((out / broken / "metrics.json").read_text())["status"] == "complete"
