@@ -23,9 +23,11 @@
 #   - rate: 30 Hz gives 2.97 / 1.90 mm; even 5 Hz (outside this sweep) stays stable,
 #     9.0 / 5.0 mm: between images the estimator runs on the carried prediction.
 #   - latency breaks the loop first: up to 80 ms the run completes (5.3 / 1.85 mm), but
-#     the delayed estimation loop oscillates from ~0.1 s on: at 100 ms and 120 ms the
-#     oscillation grows until the target leaves the image (target_lost at t = 6.41 s
-#     and 2.53 s).
+#     the delayed estimation loop oscillates from ~0.1 s on: at 100 ms the oscillation
+#     grows until the target leaves the image (target_lost at t = 6.41 s); at 120 ms no
+#     image arrives within simulation.feature_loss_timeout = 0.1 s, so the run stops at
+#     t = 0.101 s (target_lost: "no image has arrived"), which an image that never comes
+#     in time always does.
 #   - pixel noise never destabilises it but goes straight into the torque: 1.4 px (1e-5)
 #     gives 3.4-4.1 / 1.8 mm and 46 N m; 4.3 px (3e-5) 9 / 3.5 mm and 99-114 N m, over
 #     the Panda's 87 N m joint limit (no filtering beyond the estimator).
