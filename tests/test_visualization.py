@@ -644,3 +644,38 @@ def test_too_many_animation_frames_are_refused_before_any_is_built(planar):
     assert len(idx) <= animation_frames(duration, 30.0, 0.01) <= len(idx) + 1
     with pytest.raises(pb.ConfigError):
         SceneViewer._frame_samples(t, 30.0, 5e-324)  # the time step underflows to 0
+
+
+@pytest.mark.parametrize(
+    "script, expected",
+    [
+        (
+            "import sys\nprint('Port: 6000 in use', file=sys.stderr)\n"
+            "print('Exception: no free port in [6000, 7000)', file=sys.stderr)\nsys.exit(1)\n",
+            "exited with code 1 before listening: Exception: no free port in [6000, 7000)",
+        ),
+        ("import time\ntime.sleep(30)\n", "did not report its URLs within 0.5 s"),
+    ],
+    ids=["exits", "hangs"],
+)
+def test_a_server_failure_is_reported_with_its_last_words(tmp_path, monkeypatch, script, expected):
+    """Any server that does not start: its last stderr line, or the timeout, and no process left."""
+    from pbvs_redundant.visualization import meshcat_viewer
+
+    fake = tmp_path / "server.py"
+    fake.write_text(script)
+    monkeypatch.setattr(meshcat_viewer, "_SERVER_SCRIPT", str(fake))
+    made = []
+    real_popen = subprocess.Popen
+
+    def popen(*args, **kwargs):
+        made.append(real_popen(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(meshcat_viewer.subprocess, "Popen", popen)
+    started = time.monotonic()
+    with pytest.raises(meshcat_viewer.ViewerError) as info:
+        MeshcatServer(timeout=0.5)
+    assert str(info.value).endswith(expected), str(info.value)
+    assert time.monotonic() - started < 10
+    assert made and made[0].poll() is not None

@@ -180,14 +180,15 @@ class MeshcatServer:
             start_new_session=True,
         )
         atexit.register(self.close)
-        urls = self._read_urls(timeout)
+        urls, ended = self._read_urls(timeout)
         if "zmq_url" not in urls or "web_url" not in urls:
-            self._fail_start(timeout)
+            self._fail_start(timeout, ended)
         self.zmq_url = urls["zmq_url"]
         self.web_url = urls["web_url"]
 
-    def _read_urls(self, timeout: float) -> dict[str, str]:
-        """The ``key=value`` lines the server prints once it listens (fewer if it exits)."""
+    def _read_urls(self, timeout: float) -> tuple[dict[str, str], bool]:
+        """The ``key=value`` lines the server prints once it listens (fewer if it exits),
+        and whether its output ended (it exited) before ``timeout``."""
         lines: list[str] = []
 
         def read():
@@ -200,15 +201,17 @@ class MeshcatServer:
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
         reader.join(timeout)
-        return dict(line.split("=", 1) for line in lines if "=" in line)
+        return dict(line.split("=", 1) for line in lines if "=" in line), not reader.is_alive()
 
-    def _fail_start(self, timeout: float):
+    def _fail_start(self, timeout: float, ended: bool):
         """Stop the server that did not start and raise what it said."""
         from ._server import EXIT_ADDRESS
 
-        try:
-            code = self.process.wait(timeout=SERVER_EXIT_TIMEOUT)
-        except subprocess.TimeoutExpired:
+        code = None
+        if ended:  # its output ended: it is exiting, having said why on stderr
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                code = self.process.wait(timeout=SERVER_EXIT_TIMEOUT)
+        if code is None:
             self.close()
             raise ViewerError(
                 f"the meshcat server on {self.host} did not report its URLs within {timeout:g} s"
