@@ -206,25 +206,50 @@ def _has_ipv6_loopback() -> bool:
         return False
 
 
+def _meshcat_server_of(pid: int) -> int:
+    """The pid of the meshcat server that process ``pid`` started (Linux /proc)."""
+    with open(f"/proc/{pid}/task/{pid}/children") as fh:
+        children = [int(c) for c in fh.read().split()]
+    for child in children:
+        with open(f"/proc/{child}/cmdline", "rb") as fh:
+            if b"_server.py" in fh.read():
+                return child
+    raise AssertionError(f"process {pid} has no meshcat server among {children}")
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie holds no sockets: not running)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGHUP], ids=["SIGKILL", "SIGHUP"])
 def test_the_server_stops_when_view_is_killed(panda_run, sig):
-    """However ``view`` dies, its meshcat server stops listening within seconds."""
+    """However ``view`` dies, its meshcat server exits within seconds, closing its port."""
     _, folder = panda_run
     proc = _view(folder)
+    server = None
     try:
         url = _wait_for_url(proc)
         port = int(re.search(r":(\d+)/", url).group(1))
-        assert _listening("127.0.0.1", port)
+        server = _meshcat_server_of(proc.pid)
+        assert _listening("127.0.0.1", port) and _running(server)
         proc.send_signal(sig)
         assert proc.wait(timeout=10) == -sig
         deadline = time.monotonic() + 5.0
-        while _listening("127.0.0.1", port) and time.monotonic() < deadline:
+        while _running(server) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert not _listening("127.0.0.1", port), f"port {port} still listens after {sig!r}"
+        assert not _running(server), f"the server (pid {server}) outlived view's {sig!r}"
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if server is not None and _running(server):  # a failed test leaves no server behind
+            os.kill(server, signal.SIGKILL)
         proc.stdout.close()
         proc.stderr.close()
 
