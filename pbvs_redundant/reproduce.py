@@ -400,7 +400,7 @@ def _report(rep: Reproduction, configs, figure_paths, root: str, total: float) -
         "## Runs",
         "",
         "| run | K_2nd | status | simulated | wall time | V(0) [J] | "
-        "max V increase per sample [J] | "
+        "max V increase per step [J] | "
         "energy-balance residual / V(0) | max torque [N m] | min w | final w |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -411,7 +411,7 @@ def _report(rep: Reproduction, configs, figure_paths, root: str, total: float) -
             f"| [{name}]({name}/) | {gain:g} | {result.status} | {result.t[-1]:g} s | "
             f"{rep.wall_times.get(name, float('nan')):.1f} s | {m['V0']:.4g} | "
             f"{m['max_V_increase']:.2e} | "
-            f"{m['relative_energy_balance_residual']:.2e} | {m['max_torque']:.4g} | "
+            f"{m['energy_balance_residual'] / m['V0']:.2e} | {m['max_torque']:.4g} | "
             f"{m['min_manipulability']:.4f} | {m['final_manipulability']:.4f} |"
         )
     lines += ["", "## Parameters the paper leaves open (chosen in the configs)", ""]

@@ -167,6 +167,14 @@ class Result:
 
         V0 = float(self["V"][0]) if n else nan
         residual = extreme("energy_balance_residual")
+        # The residual relative to the largest energy in the balance V(t) - V(0) + int nu^T K nu
+        # - int supply: V(0) for a run that starts with errors (the paper's), the energy that
+        # flowed for one that starts at rest on the reference (where V(0) is about 0).
+        scale = (
+            max(abs(V0), *(float(np.max(np.abs(self[k]))) for k in ("V", "dissipated", "supplied")))
+            if n
+            else nan
+        )
         torques = ext.get("max_joint_torques") or []
         out = {
             "status": self.status,
@@ -185,7 +193,7 @@ class Result:
             "V0": V0,
             "max_V_increase": extreme("max_V_increase"),
             "energy_balance_residual": residual,
-            "relative_energy_balance_residual": residual / max(abs(V0), 1e-300) if n else nan,
+            "relative_energy_balance_residual": residual / max(scale, 1e-300) if n else nan,
             "min_manipulability": extreme("min_manipulability"),
             "final_manipulability": float(self["manipulability"][-1]) if n else nan,
             "max_condition_number": extreme("max_condition_number"),
@@ -248,7 +256,9 @@ class Result:
         """Write ``result.npz`` and ``result.json`` (metadata, status) into ``directory``.
 
         Files are written under temporary names and renamed, so a crash never leaves a
-        file that looks complete.
+        file that looks complete; an older result.json goes first and the new one comes
+        last, so a crash between the renames leaves a folder that ``load`` calls not
+        completely written, never a new result.npz beside an old result.json.
         """
         directory = os.fspath(directory)
         os.makedirs(directory, exist_ok=True)
@@ -260,8 +270,11 @@ class Result:
         tmp_json = os.path.join(directory, ".result.json.partial")
         with open(tmp_json, "w") as fh:
             json.dump(meta, fh, indent=2, default=_json_default)
+        final_json = os.path.join(directory, "result.json")
+        if os.path.lexists(final_json):
+            os.remove(final_json)
         os.replace(tmp, npz)
-        os.replace(tmp_json, os.path.join(directory, "result.json"))
+        os.replace(tmp_json, final_json)
         return directory
 
     def to_html(

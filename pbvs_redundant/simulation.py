@@ -122,6 +122,7 @@ class Simulation:
         self.camera = camera
         self.points = check_feature_points(points)
         self.q0 = robot.check_configuration(q0, "q0")
+        self.plant.check_inertia_matrix(self.q0, "q0")  # a singular M(q0) is a model error, not a divergence
         self.dq0 = np.zeros(robot.nv) if dq0 is None else robot.check_velocity(dq0, "dq0")
         self.object_pose = pin.SE3(object_pose)
         self.estimate_pose = pin.SE3(estimate_pose if estimate_pose is not None else object_pose)

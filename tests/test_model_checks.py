@@ -157,6 +157,16 @@ def test_a_base_joint_coaxial_with_the_first_joint_over_a_massless_link_is_refus
         robot.check_inertia_matrix(robot.neutral(), "q0")
 
 
+def test_a_simulation_built_by_hand_refuses_a_singular_inertia_too():
+    """The Python API path: Simulation checks M(q0) of its plant as build_experiment does."""
+    from conftest import build_run
+
+    robot = pb.Robot.from_urdf_string(arm(base_mass=False), "camera", task_axes=PLANAR_AXES, base_joint="rz")
+    q0 = robot.neutral() + 0.3
+    with pytest.raises(pb.ModelError, match=r"M\(q0\) of odd is singular"):
+        build_run(robot, q0, optical_axis="-z")
+
+
 def test_a_joint_that_moves_no_mass_is_named():
     massless = 'ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"'
     robot = pb.Robot.from_urdf_string(arm(tip_mass="0", tip_inertia=massless), "camera", task_axes=PLANAR_AXES)
