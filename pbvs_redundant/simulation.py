@@ -427,6 +427,11 @@ class Simulation:
             return DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
         speed = float(np.max(np.abs(dq)))
         if speed > self.velocity_limit:
+            if t == 0.0:  # nothing was integrated yet: the start itself is too fast, not the step
+                return DivergenceError(
+                    f"simulation stopped at t = 0 s: the initial joint speed dq0 = {speed:.3g} is above the "
+                    f"divergence limit {self.velocity_limit:g} [rad/s or m/s]; start slower (robot.dq0)"
+                )
             return DivergenceError(
                 self._divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
             )

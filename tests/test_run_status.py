@@ -80,7 +80,7 @@ def test_a_run_stopped_at_its_first_sample_reports_no_motion(planar, mode, compi
                     mode=mode, record_every=10)
     sim.compiled_loop = compiled
     result = _run(sim)
-    assert result.status == "diverged" and "joint speed reached 2e+03" in result.message
+    assert result.status == "diverged" and "initial joint speed dq0 = 2e+03" in result.message
     metrics = result.metrics()
     assert len(result) == 1 and metrics["no_motion"] and metrics["simulated_time"] == 0.0
     assert metrics["max_joint_speed"] == 2e3 and math.isfinite(metrics["final_control_error"])
@@ -213,3 +213,15 @@ def test_the_energy_floor_follows_the_arm_and_the_velocity_limit(planar):
     expected = 0.5 * np.linalg.eigvalsh(M)[-1] * 1e3**2 / 1e4
     assert sim.energy_floor() == pytest.approx(expected, rel=1e-12)
     assert slow.energy_floor() == pytest.approx(expected * 1e-4, rel=1e-12)
+
+
+def test_a_start_above_the_speed_limit_says_so_not_reduce_dt(planar):
+    """A stop at t = 0, before any step was integrated, blames the start, not dt or the gains."""
+    for compiled in (True, False):
+        sim = build_run(planar, PLANAR_Q0, optical_axis="-z", depth=0.6, duration=0.05, dq0=[2e3, 0, 0, 0])
+        sim.compiled_loop = compiled
+        with pytest.raises(pb.DivergenceError) as err:
+            sim.run()
+        message = str(err.value)
+        assert "initial joint speed dq0 = 2e+03" in message and "robot.dq0" in message
+        assert "dt" not in message.replace("dq0", "")
