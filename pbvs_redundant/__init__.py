@@ -6,9 +6,9 @@ described by a YAML file (``docs/configuration.md``).
 """
 
 from .camera import PinholeCamera
-from .config import dump_config, load_config
-from .controller import ControlOutput, PassivityController
-from .estimator import ExactEstimator, ImageEstimator
+from .control.estimator import ExactEstimator, ImageEstimator
+from .control.extended_space import ExtendedTaskSpace, extended_task_space
+from .control.passivity import ControlOutput, PassivityController
 from .exceptions import (
     CameraError,
     ConfigError,
@@ -23,22 +23,16 @@ from .exceptions import (
     SingularityWarning,
     StateError,
 )
-from .experiment import build_experiment, simulate
-from .extended_space import ExtendedTaskSpace, extended_task_space
+from .experiments.build import build_experiment, simulate
+from .experiments.config import dump_config, load_config
 from .gains import Gains
 from .obstacles import Wall
-from .result import Result
 from .robot import AXIS_NAMES, Robot, RobotState
 from .se3 import error_vector, make_pose
-from .simulation import Simulation
+from .simulation.continuous import Simulation
+from .simulation.result import Result
 from .target import CallableMotion, CircleMotion, LineMotion, StaticMotion
-from .tasks import (
-    CustomObjective,
-    JointLimitObjective,
-    ManipulabilityObjective,
-    PostureObjective,
-    SecondaryObjective,
-)
+from .tasks import CustomObjective, JointLimitObjective, ManipulabilityObjective, PostureObjective, SecondaryObjective
 
 __version__ = "0.1.0"
 

@@ -21,8 +21,8 @@ import threading
 import traceback
 from collections.abc import Sequence
 
-from .config import load_config, safe_name
 from .exceptions import PbvsError, SimulationError
+from .experiments.config import load_config, safe_name
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -94,7 +94,7 @@ def _add_run(sub) -> None:
 
 def _write_outputs(args, result, robot, directory: str, experiment=None) -> dict:
     """Everything ``run`` writes into the (staging) result folder."""
-    from .output import write_run
+    from .experiments.folders import write_run
 
     metrics = write_run(result, directory, robot, figures=not args.no_figures)
     if getattr(args, "html", False) and experiment is not None:
@@ -125,8 +125,8 @@ def _check_viewer_dependency(option: str) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .experiment import build_experiment
-    from .output import atomic_directory, check_output
+    from .experiments.build import build_experiment
+    from .experiments.folders import atomic_directory, check_output
 
     try:
         config = load_config(args.config, args.overrides)
@@ -207,7 +207,7 @@ def _add_validate(sub) -> None:
 
 
 def _cmd_validate(args) -> int:
-    from .experiment import build_experiment
+    from .experiments.build import build_experiment
 
     try:
         experiment = build_experiment(load_config(args.config, args.overrides))
@@ -249,8 +249,8 @@ def _add_reproduce(sub) -> None:
 
 
 def _cmd_reproduce(args) -> int:
-    from .output import check_output
-    from .reproduce import reproduce
+    from .experiments.folders import check_output
+    from .experiments.reproduce import reproduce
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs: expected a positive number of processes, got {args.jobs}")
@@ -327,7 +327,7 @@ def _add_batch(sub) -> None:
 
 
 def _cmd_batch(args) -> int:
-    from .batch import describe, load_sweep, run_batch
+    from .experiments.batch import describe, load_sweep, run_batch
 
     try:
         sweep = load_sweep(args.sweep)
@@ -417,8 +417,8 @@ def _add_view(sub) -> None:
 
 def _load_run_folder(directory: str):
     """The Result in ``directory`` and the Experiment rebuilt from its resolved config."""
-    from .experiment import build_experiment
-    from .result import Result
+    from .experiments.build import build_experiment
+    from .simulation.result import Result
 
     if not os.path.isdir(directory):
         raise InputError(f"{directory}: no such result folder")
@@ -444,7 +444,7 @@ VIEW_FPS = 30.0
 def _cmd_view(args) -> int:
     import time
 
-    from .visualization._server import check_listen, check_loopback
+    from .visualization.server_process import check_listen, check_loopback
 
     try:
         check_loopback(args.host)
@@ -472,7 +472,7 @@ def _cmd_view(args) -> int:
     result, experiment = _load_run_folder(args.result_dir)
     from .exceptions import ConfigError, StateError
     from .visualization import serve_result
-    from .visualization.meshcat_viewer import animation_frames
+    from .visualization.scene import animation_frames
 
     try:
         animation_frames(float(result.t[-1] - result.t[0]), VIEW_FPS, args.speed, "--speed")

@@ -18,7 +18,9 @@ import yaml
 from test_config import BASE
 
 from pbvs_redundant import Result
-from pbvs_redundant.batch import (
+from pbvs_redundant.cli import main
+from pbvs_redundant.exceptions import ConfigError
+from pbvs_redundant.experiments.batch import (
     FINISHED_MARKERS,
     execute_run,
     expand_sweep,
@@ -26,10 +28,8 @@ from pbvs_redundant.batch import (
     metric_names,
     run_batch,
 )
-from pbvs_redundant.cli import main
-from pbvs_redundant.config import safe_name
-from pbvs_redundant.exceptions import ConfigError
-from pbvs_redundant.experiment import simulate
+from pbvs_redundant.experiments.build import simulate
+from pbvs_redundant.experiments.config import safe_name
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

@@ -3,6 +3,7 @@
 No timing is asserted: the machine is shared and timings are noisy.
 """
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -10,8 +11,13 @@ import sys
 
 import numpy as np
 import pytest
+from reference_step import reference_step
 
-from pbvs_redundant import bench
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCH = os.path.join(ROOT, "benchmarks", "bench.py")
+_spec = importlib.util.spec_from_file_location("bench", BENCH)
+bench = sys.modules["bench"] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bench)
 
 FIELDS = [
     "torque",
@@ -33,7 +39,7 @@ def test_optimized_step_equals_plain_numpy_step(kind, null_space):
     previous = case.controller._previous_basis
     case.dq = 1.3 * case.dq
     out = bench.step(case)
-    ref = bench.reference_step(case, previous)
+    ref = reference_step(case, previous)
     for field in FIELDS:
         a, b = getattr(out, field), ref[field]
         assert np.allclose(a, b, rtol=0.0, atol=1e-9 * max(1.0, np.abs(b).max())), field
@@ -58,7 +64,7 @@ def test_floor_runs_the_calls_of_the_update():
 def test_quick_benchmark_writes_complete_results(tmp_path):
     out = tmp_path / "bench"
     proc = subprocess.run(
-        [sys.executable, "-m", "pbvs_redundant.bench", "--quick", "--out", str(out)],
+        [sys.executable, BENCH, "--quick", "--out", str(out)],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr

@@ -13,9 +13,9 @@ import yaml
 
 from pbvs_redundant import Result
 from pbvs_redundant.cli import main
-from pbvs_redundant.config import validate_config
 from pbvs_redundant.exceptions import DivergenceError
-from pbvs_redundant.experiment import Experiment
+from pbvs_redundant.experiments.build import Experiment
+from pbvs_redundant.experiments.config import validate_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

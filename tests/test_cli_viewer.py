@@ -212,7 +212,7 @@ def _meshcat_server_of(pid: int) -> int:
         children = [int(c) for c in fh.read().split()]
     for child in children:
         with open(f"/proc/{child}/cmdline", "rb") as fh:
-            if b"_server.py" in fh.read():
+            if b"server_process.py" in fh.read():
                 return child
     raise AssertionError(f"process {pid} has no meshcat server among {children}")
 
@@ -294,7 +294,7 @@ def test_view_serves_on_the_ipv6_loopback(panda_run):
 
 def test_view_refuses_a_speed_with_too_many_frames(panda_run):
     """The bound comes from the frame count: duration x fps / MAX_ANIMATION_FRAMES."""
-    from pbvs_redundant.visualization.meshcat_viewer import MAX_ANIMATION_FRAMES
+    from pbvs_redundant.visualization.scene import MAX_ANIMATION_FRAMES
 
     _, folder = panda_run
     proc = subprocess.run(

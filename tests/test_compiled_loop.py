@@ -6,7 +6,8 @@ import pytest
 from conftest import PANDA_Q0, build_run
 
 import pbvs_redundant as pb
-from pbvs_redundant import compiled_loop, kernel
+from pbvs_redundant.compiled import step as kernel
+from pbvs_redundant.simulation import compiled as compiled_loop
 
 needs_numba = pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
 
@@ -147,7 +148,7 @@ def test_where_the_compiled_loop_applies(planar, panda):
 def test_se3_exponential_and_inverse_jacobian():
     """exp against pin.exp6; dexp^-1 against d/ds log(exp(xi) exp(s x)) by central differences,
     and against pin.Jlog6 (whose small-angle branch is ~2e-10 off near |xi| = 1e-3)."""
-    from pbvs_redundant import loop_kernel
+    from pbvs_redundant.compiled import loop as loop_kernel
 
     rng = np.random.default_rng(3)
     for scale in (1e-9, 1e-5, 1e-3, 0.05, 0.3):

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pbvs_redundant.config import (
+from pbvs_redundant.exceptions import ConfigError
+from pbvs_redundant.experiments.build import build_experiment, simulate
+from pbvs_redundant.experiments.config import (
     apply_overrides,
     dump_config,
     load_config,
@@ -20,8 +22,6 @@ from pbvs_redundant.config import (
     safe_name,
     validate_config,
 )
-from pbvs_redundant.exceptions import ConfigError
-from pbvs_redundant.experiment import build_experiment, simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = sorted(glob.glob(os.path.join(ROOT, "configs", "**", "*.yaml"), recursive=True))
@@ -468,7 +468,7 @@ def test_the_recording_estimate_matches_a_real_run(overrides):
 
 
 def test_a_recording_beyond_the_memory_is_refused_naming_the_keys(monkeypatch):
-    from pbvs_redundant import config as config_module
+    from pbvs_redundant.experiments import config as config_module
 
     config = validate_config(changed("simulation.duration", 1.0))
     _, _, needed = recording_size(config, build_experiment(config).robot)

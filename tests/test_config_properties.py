@@ -10,8 +10,8 @@ from conftest import PLANAR_URDF
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pbvs_redundant.config import validate_config
 from pbvs_redundant.exceptions import ConfigError
+from pbvs_redundant.experiments.config import validate_config
 
 BASE = {
     "name": "prop",

@@ -7,12 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import PAPER_K_C, SQUARE
 
 import pbvs_redundant as pb
+from pbvs_redundant.control.kinematic import KinematicController
 from pbvs_redundant.exceptions import CameraError, NonFiniteError, StateError
-from pbvs_redundant.kinematic_controller import KinematicController
-
-from conftest import PAPER_K_C, SQUARE
 
 Q0 = np.array([0.35, 0.52, 0.35, 0.0])
 

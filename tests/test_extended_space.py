@@ -3,7 +3,7 @@ import pinocchio as pin
 import pytest
 from conftest import random_state
 
-from pbvs_redundant.extended_space import extended_task_space
+from pbvs_redundant.control.extended_space import extended_task_space
 
 ROBOTS = ["planar", "panda", "planar6", "chain9"]
 

@@ -6,7 +6,7 @@ import pytest
 from conftest import PANDA_Q0, PAPER_K_C, SQUARE, build_run, random_state
 
 import pbvs_redundant as pb
-from pbvs_redundant import kernel
+from pbvs_redundant.compiled import step as kernel
 
 needs_numba = pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
 

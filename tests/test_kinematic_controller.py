@@ -9,10 +9,10 @@ import pytest
 from conftest import PANDA_Q0, SQUARE, random_state
 
 import pbvs_redundant as pb
-from pbvs_redundant.config import load_config
+from pbvs_redundant.control.kinematic import KinematicController
 from pbvs_redundant.exceptions import ConfigError
-from pbvs_redundant.experiment import build_experiment
-from pbvs_redundant.kinematic_controller import KinematicController
+from pbvs_redundant.experiments.build import build_experiment
+from pbvs_redundant.experiments.config import load_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

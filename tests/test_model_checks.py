@@ -17,8 +17,8 @@ from conftest import PANDA_FINGERS, PLANAR_URDF, ROOT
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf
-from pbvs_redundant.config import load_config
-from pbvs_redundant.experiment import build_experiment
+from pbvs_redundant.experiments.build import build_experiment
+from pbvs_redundant.experiments.config import load_config
 
 PLANAR_AXES = ["vx", "vy", "wz"]
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

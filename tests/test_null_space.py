@@ -3,8 +3,8 @@ import pinocchio as pin
 import pytest
 from conftest import random_state
 
-from pbvs_redundant.extended_space import extended_task_space
-from pbvs_redundant.null_space import align_basis, decompose, null_space_basis_rate
+from pbvs_redundant.control.extended_space import extended_task_space
+from pbvs_redundant.control.null_space import align_basis, decompose, null_space_basis_rate
 
 
 def _path(robot, seed, steps=200, dt=1e-3):

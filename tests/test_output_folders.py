@@ -11,7 +11,7 @@ import time
 import pytest
 
 from pbvs_redundant import Result
-from pbvs_redundant.output import OutputError, OutputExistsError, atomic_directory, check_output
+from pbvs_redundant.experiments.folders import OutputError, OutputExistsError, atomic_directory, check_output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from pbvs_redundant import DivergenceError, load_config, simulate
-from pbvs_redundant.output import SETTLING_TIME, tracking_metrics
-from pbvs_redundant.reproduce import run_scenarios
+from pbvs_redundant.experiments.folders import SETTLING_TIME, tracking_metrics
+from pbvs_redundant.experiments.reproduce import run_scenarios
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = os.path.join(ROOT, "configs")

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from pbvs_redundant.null_space import align_basis, decompose, null_space_basis_rate
+from pbvs_redundant.control.null_space import align_basis, decompose, null_space_basis_rate
 from pbvs_redundant.se3 import (
     adjoint,
     error_vector,

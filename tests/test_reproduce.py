@@ -13,8 +13,8 @@ import os
 import numpy as np
 import pytest
 
-from pbvs_redundant.output import OutputExistsError
-from pbvs_redundant.reproduce import DECAY_TOLERANCE, SCENARIOS, evaluate, reproduce
+from pbvs_redundant.experiments.folders import OutputExistsError
+from pbvs_redundant.experiments.reproduce import DECAY_TOLERANCE, SCENARIOS, evaluate, reproduce
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, ROOT, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf
-from pbvs_redundant.config import validate_config
+from pbvs_redundant.experiments.config import validate_config
 
 
 def test_planar_arm_dimensions(planar):

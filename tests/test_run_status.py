@@ -13,10 +13,10 @@ import pytest
 from conftest import PANDA_Q0, build_run
 
 import pbvs_redundant as pb
-from pbvs_redundant.batch import expand_sweep, run_batch
-from pbvs_redundant.config import load_config
-from pbvs_redundant.experiment import build_experiment
-from pbvs_redundant.output import write_run
+from pbvs_redundant.experiments.batch import expand_sweep, run_batch
+from pbvs_redundant.experiments.build import build_experiment
+from pbvs_redundant.experiments.config import load_config
+from pbvs_redundant.experiments.folders import write_run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

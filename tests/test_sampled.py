@@ -11,10 +11,10 @@ import pytest
 
 import pbvs_redundant as pb
 from pbvs_redundant.cli import main
-from pbvs_redundant.config import load_config
 from pbvs_redundant.exceptions import ConfigError, FeatureLossError
-from pbvs_redundant.experiment import build_experiment, build_motion, build_plant
-from pbvs_redundant.sampling import SampledCamera
+from pbvs_redundant.experiments.build import build_experiment, build_motion, build_plant
+from pbvs_redundant.experiments.config import load_config
+from pbvs_redundant.simulation.sampled import SampledCamera
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

@@ -5,8 +5,8 @@ import os
 import numpy as np
 import pytest
 
-from pbvs_redundant.config import load_config
-from pbvs_redundant.experiment import simulate
+from pbvs_redundant.experiments.build import simulate
+from pbvs_redundant.experiments.config import load_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

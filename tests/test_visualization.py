@@ -42,7 +42,7 @@ from pbvs_redundant.visualization import (  # noqa: E402
     plot_image_plane,
     serve_result,
 )
-from pbvs_redundant.visualization.meshcat_viewer import XML_NAMESPACES  # noqa: E402
+from pbvs_redundant.visualization.scene import XML_NAMESPACES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANAR_URDF = ROOT / "urdf" / "planar4.urdf"
@@ -625,7 +625,7 @@ def test_a_server_that_cannot_start_says_why(planar):
 
 def test_too_many_animation_frames_are_refused_before_any_is_built(planar):
     """The slowest valid speed follows from the frame count of the run and the frame rate."""
-    from pbvs_redundant.visualization.meshcat_viewer import MAX_ANIMATION_FRAMES, animation_frames
+    from pbvs_redundant.visualization.scene import MAX_ANIMATION_FRAMES, animation_frames
 
     t = planar.result["t"]
     duration = float(t[-1] - t[0])
@@ -660,7 +660,7 @@ def test_too_many_animation_frames_are_refused_before_any_is_built(planar):
 )
 def test_a_server_failure_is_reported_with_its_last_words(tmp_path, monkeypatch, script, expected):
     """Any server that does not start: its last stderr line, or the timeout, and no process left."""
-    from pbvs_redundant.visualization import meshcat_viewer
+    from pbvs_redundant.visualization import server as meshcat_viewer
 
     fake = tmp_path / "server.py"
     fake.write_text(script)

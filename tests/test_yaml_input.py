@@ -12,9 +12,9 @@ import pytest
 import yaml
 from test_config import BASE
 
-from pbvs_redundant.batch import expand_sweep, load_sweep
-from pbvs_redundant.config import apply_overrides, load_config, parse_yaml
 from pbvs_redundant.exceptions import ConfigError
+from pbvs_redundant.experiments.batch import expand_sweep, load_sweep
+from pbvs_redundant.experiments.config import apply_overrides, load_config, parse_yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")

@@ -89,7 +89,7 @@ class JointLimitObjective(SecondaryObjective):
         return -float(np.sum(s_hi**3 + s_lo**3)), h, h_dot
 
     def compiled_form(self):
-        from ..kernel import OBJECTIVE_JOINT_LIMITS
+        from ..compiled.step import OBJECTIVE_JOINT_LIMITS
 
         data = (self.lower.copy(), self.upper.copy(), self.delta.copy())
         return OBJECTIVE_JOINT_LIMITS, data, self.q_index.tolist(), self.v_index.tolist()

@@ -44,7 +44,7 @@ class PostureObjective(SecondaryObjective):
         """q_ref - q is q_ref (-) q only on vector-space joints (not on continuous ones)."""
         if not self.robot.vector_space:
             return None
-        from ..kernel import OBJECTIVE_POSTURE
+        from ..compiled.step import OBJECTIVE_POSTURE
 
         return OBJECTIVE_POSTURE, (self.reference.copy(),), (), ()
 

@@ -7,17 +7,10 @@ writes a run as a self-contained ``animation.html``; ``serve_result`` serves it 
 is drawn.
 """
 
+from .html_export import export_html
 from .image_plane import plot_feature_trajectories, plot_image_plane
-from .meshcat_viewer import (
-    DEFAULT_ROBOT_COLOR,
-    MeshcatServer,
-    SceneViewer,
-    ViewerDependencyError,
-    ViewerError,
-    export_html,
-    external_references,
-    serve_result,
-)
+from .scene import DEFAULT_ROBOT_COLOR, SceneViewer, external_references, serve_result
+from .server import MeshcatServer, ViewerDependencyError, ViewerError
 
 __all__ = [
     "DEFAULT_ROBOT_COLOR",

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..exceptions import ConfigError, SimulationError
+from ..simulation.result import Result
+from .build import build_robot, simulate
 from .config import load_config
-from .exceptions import ConfigError, SimulationError
-from .experiment import build_robot, simulate
-from .output import atomic_directory, write_run
-from .result import Result
+from .folders import atomic_directory, write_run
 
 __all__ = [
     "CONFIG_DIR",
@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: The shipped configs (a source checkout: the package is installed editable).
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "configs")
 #: Norm below which an error counts as decayed at the end of a run.
 DECAY_TOLERANCE = 1e-3
 #: Manipulability is compared from this time on: the null-space motion needs it to act [s].
@@ -285,7 +285,7 @@ def reproduce(
         log: Called with one line per finished step.
     """
     if out is not None:
-        from .output import check_output
+        from .folders import check_output
 
         check_output(out, force)  # refuse early, before minutes of simulation
     configs = scenario_configs(quick, config_dir)
@@ -369,7 +369,7 @@ def _describe_choices(config: dict) -> list[str]:
 
 
 def _report(rep: Reproduction, configs, figure_paths, root: str, total: float) -> str:
-    from . import __version__
+    from .. import __version__
 
     mode = "quick (shortened: " + ", ".join(QUICK_OVERRIDES) + ")" if rep.quick else "full"
     now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")

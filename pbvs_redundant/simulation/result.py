@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .exceptions import ResultError
+from ..exceptions import ResultError
 
 __all__ = ["Result"]
 
@@ -301,7 +301,7 @@ class Result:
         Returns:
             ``path``.
         """
-        from .visualization import export_html
+        from ..visualization import export_html
 
         return export_html(
             robot, self, camera, points, reference_pose, obstacles, path=path, **options

@@ -6,7 +6,10 @@ and it writes an IPv6 address into its URLs without brackets. The bridge below k
 meshcat's routes and handlers, pins the web server to ``host`` and writes IPv6 URLs
 (``tcp://[::1]:6000``) with IPv6 enabled on the ZeroMQ socket.
 
-Run as ``python -m pbvs_redundant.visualization._server --host 127.0.0.1``; it prints
+It runs as a file (``server.MeshcatServer`` starts it), so it imports nothing of the
+package, and its folder is the process's ``sys.path[0]``: no module beside it may share a
+name with the standard library (tests/test_layout.py checks). Run as
+``python -m pbvs_redundant.visualization.server_process --host 127.0.0.1``; it prints
 ``zmq_url=...`` and ``web_url=...`` on two lines, then serves until killed. With
 ``--parent PID`` it also exits when process PID ends or closes the server's stdin (a
 pipe whose write end PID holds), so a parent killed by any signal leaves no server

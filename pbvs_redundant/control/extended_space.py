@@ -6,15 +6,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .exceptions import ModelError
-from .null_space import (
-    NULL_SPACE_METHODS,
-    decompose,
-    dynamically_consistent_jacobian,
-    null_space_basis_rate,
-    solve_spd,
-)
-from .robot import RobotState
+from ..exceptions import ModelError
+from ..robot import RobotState
+from .null_space import NULL_SPACE_METHODS, decompose, dynamically_consistent_jacobian, null_space_basis_rate, solve_spd
 
 __all__ = ["ExtendedTaskSpace", "extended_task_space"]
 

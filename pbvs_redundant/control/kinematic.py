@@ -30,7 +30,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .controller import (
+from ..exceptions import ModelError
+from ..gains import Gains
+from ..robot import Robot, RobotState
+from ..se3 import error_vector, rotation_potential
+from ..tasks import SecondaryObjective
+from .estimator import ExactEstimator, ImageEstimator
+from .extended_space import ExtendedTaskSpace
+from .null_space import decompose
+from .passivity import (
     ControlOutput,
     check_finite,
     checked_measurement,
@@ -38,14 +46,6 @@ from .controller import (
     step_by_update,
     visual_feedback,
 )
-from .estimator import ExactEstimator, ImageEstimator
-from .exceptions import ModelError
-from .extended_space import ExtendedTaskSpace
-from .gains import Gains
-from .null_space import decompose
-from .robot import Robot, RobotState
-from .se3 import error_vector, rotation_potential
-from .tasks import SecondaryObjective
 
 __all__ = ["KinematicController"]
 

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import lapack
 
-from .exceptions import SingularityError
+from ..exceptions import SingularityError
 
 __all__ = [
     "NULL_SPACE_METHODS",

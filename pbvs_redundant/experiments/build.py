@@ -15,26 +15,21 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .camera import PinholeCamera
+from ..camera import PinholeCamera
+from ..control.estimator import ExactEstimator, ImageEstimator
+from ..control.kinematic import KinematicController
+from ..control.null_space import decompose
+from ..control.passivity import PassivityController
+from ..exceptions import SimulationError
+from ..gains import Gains
+from ..obstacles import Wall
+from ..robot import Robot
+from ..se3 import error_vector, make_pose
+from ..simulation.continuous import Simulation
+from ..simulation.result import Result
+from ..target import CircleMotion, LineMotion, Motion, StaticMotion, check_feature_points
+from ..tasks import JointLimitObjective, ManipulabilityObjective, PostureObjective, SecondaryObjective
 from .config import ExperimentConfig, as_config, build_robot, wrap_errors
-from .controller import PassivityController
-from .estimator import ExactEstimator, ImageEstimator
-from .exceptions import SimulationError
-from .gains import Gains
-from .kinematic_controller import KinematicController
-from .null_space import decompose
-from .obstacles import Wall
-from .result import Result
-from .robot import Robot
-from .se3 import error_vector, make_pose
-from .simulation import Simulation
-from .target import CircleMotion, LineMotion, Motion, StaticMotion, check_feature_points
-from .tasks import (
-    JointLimitObjective,
-    ManipulabilityObjective,
-    PostureObjective,
-    SecondaryObjective,
-)
 
 __all__ = ["Experiment", "build_experiment", "build_robot", "pose", "simulate"]
 

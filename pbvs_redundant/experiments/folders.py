@@ -19,9 +19,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from ..exceptions import PbvsError
+from ..simulation.result import Result
 from .config import dump_config
-from .exceptions import PbvsError
-from .result import Result
 
 __all__ = [
     "SETTLING_TIME",

@@ -1,6 +1,6 @@
 """Benchmark of the controller step, its Pinocchio floor, simulation speed, scaling and memory.
 
-Run ``python -m pbvs_redundant.bench [--quick] [--out DIR]``. It writes ``results.json``,
+Run ``python benchmarks/bench.py [--quick] [--out DIR]``. It writes ``results.json``,
 ``results.md`` and ``scaling.png`` into DIR (default ``benchmarks``).
 
 What is measured (issue 5):
@@ -29,7 +29,7 @@ from __future__ import annotations
 import os
 
 # Single-threaded BLAS before numpy is imported (``main`` re-executes the interpreter when
-# numpy came first, as it does through ``python -m pbvs_redundant.bench``).
+# numpy came first, as it does through ``python benchmarks/bench.py``).
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 for _var in _THREAD_VARS:
     os.environ.setdefault(_var, "1")
@@ -46,18 +46,19 @@ from dataclasses import dataclass  # noqa: E402
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from . import compiled_loop, kernel  # noqa: E402
-from .camera import PinholeCamera  # noqa: E402
-from .chains import planar_chain_urdf, spatial_chain_urdf  # noqa: E402
-from .controller import PassivityController, checked_measurement, checked_state  # noqa: E402
-from .estimator import ImageEstimator  # noqa: E402
-from .gains import Gains  # noqa: E402
-from .obstacles import Wall  # noqa: E402
-from .robot import Robot, RobotState  # noqa: E402
-from .se3 import error_vector, make_pose  # noqa: E402
-from .simulation import Simulation  # noqa: E402
-from .target import CircleMotion, LineMotion  # noqa: E402
-from .tasks import JointLimitObjective, PostureObjective  # noqa: E402
+from pbvs_redundant.camera import PinholeCamera  # noqa: E402
+from pbvs_redundant.chains import planar_chain_urdf, spatial_chain_urdf  # noqa: E402
+from pbvs_redundant.compiled import step as kernel  # noqa: E402
+from pbvs_redundant.control.estimator import ImageEstimator  # noqa: E402
+from pbvs_redundant.control.passivity import PassivityController, checked_measurement, checked_state  # noqa: E402
+from pbvs_redundant.gains import Gains  # noqa: E402
+from pbvs_redundant.obstacles import Wall  # noqa: E402
+from pbvs_redundant.robot import Robot  # noqa: E402
+from pbvs_redundant.se3 import make_pose  # noqa: E402
+from pbvs_redundant.simulation import compiled as compiled_loop  # noqa: E402
+from pbvs_redundant.simulation.continuous import Simulation  # noqa: E402
+from pbvs_redundant.target import CircleMotion, LineMotion  # noqa: E402
+from pbvs_redundant.tasks import JointLimitObjective, PostureObjective  # noqa: E402
 
 __all__ = [
     "Case",
@@ -71,6 +72,12 @@ __all__ = [
 ]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: This script, for the child processes it starts (memory, kernel compile, loading).
+BENCH = os.path.abspath(__file__)
+# The plain numpy step is a test oracle: it lives with the tests (tests/reference_step.py).
+sys.path.insert(0, os.path.join(ROOT, "tests"))
+from reference_step import reference_step  # noqa: E402
+
 PLANAR_URDF = os.path.join(ROOT, "urdf", "planar4.urdf")
 SQUARE = np.array([[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]])
 PAPER_K_C = [200.0, 200.0, 100.0, 100.0, 100.0, 200.0]
@@ -213,132 +220,6 @@ def pinocchio_floor(case: Case) -> None:
     pin.getFrameJacobian(model, data, fid, pin.LOCAL)
     pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
     pin.updateFramePlacement(model, data, fid)
-
-
-def _symmetric(upper: np.ndarray) -> np.ndarray:
-    U = np.triu(upper)
-    return U + np.triu(U, 1).T
-
-
-def reference_step(case: Case, previous_basis: np.ndarray | None = None) -> dict:
-    """The same step written plainly with numpy, as a user would first write it.
-
-    Returns a dict with torque, estimator_input and the intermediate quantities, and
-    ``basis`` for the next call. It reads the controller's gains and options but none of
-    its code.
-    """
-    robot, ctrl = case.robot, case.controller
-    model, data, fid = robot.model, robot._scratch, robot.camera_frame_id
-    q, dq = case.q, case.dq
-    gains = ctrl.gains
-    axes, m = robot.axes, robot.m
-
-    # Kinematics and dynamics.
-    pin.computeAllTerms(model, data, q, dq)
-    pin.computeCoriolisMatrix(model, data, q, dq)
-    pin.computeJointJacobiansTimeVariation(model, data, q, dq)
-    pin.updateFramePlacements(model, data)
-    M = _symmetric(data.M)
-    M_inv = np.linalg.inv(M)
-    C = data.C.copy()
-    g = pin.computeGeneralizedGravity(model, data, q).copy()
-    J6 = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
-    J6_dot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL)
-    g_wc = pin.SE3(data.oMf[fid])
-
-    # Image-based estimate of [4]: f = lambda / d [x, y], image Jacobian built point by point.
-    cam = ctrl.estimator.camera
-    g_bar = case.estimate
-    points = ctrl.estimator.points
-    f_bar = []
-    Jf = np.zeros((2 * len(points), 6))
-    for i, P in enumerate(points):
-        p = g_bar.rotation @ P + g_bar.translation
-        x, y, z = p
-        depth = cam.sign * z
-        f_bar += [cam.focal_length * x / depth, cam.focal_length * y / depth]
-        dfdp = cam.focal_length / depth * np.array([[1.0, 0.0, -x / z], [0.0, 1.0, -y / z]])
-        skew_P = np.array([[0.0, -P[2], P[1]], [P[2], 0.0, -P[0]], [-P[1], P[0], 0.0]])
-        Jf[2 * i : 2 * i + 2, :3] = dfdp @ g_bar.rotation
-        Jf[2 * i : 2 * i + 2, 3:] = -dfdp @ g_bar.rotation @ skew_P
-    xi_e = np.linalg.pinv(Jf) @ (case.features.reshape(-1) - np.array(f_bar))
-    e_e = error_vector(pin.exp6(xi_e))
-
-    # Visual errors and passivity outputs (26).
-    g_d = ctrl.reference_pose
-    g_ec = g_d.inverse() * g_bar
-    e_c = error_vector(g_ec)
-    W_c = np.diag(gains.W_c)
-    W_e = np.diag(gains.W_e)
-    Ad_d_inv = g_d.inverse().action
-    nu_c = -Ad_d_inv.T @ W_c @ e_c
-    R_ec = g_ec.rotation
-    Ad_R = np.block([[R_ec, np.zeros((3, 3))], [np.zeros((3, 3)), R_ec]])
-    nu_e = Ad_R.T @ W_c @ e_c - W_e @ e_e
-    u_d6 = -np.diag(gains.control) @ nu_c
-    u_e = -np.diag(gains.estimation) @ nu_e
-    V_bar = -(g_bar.inverse().action @ (J6 @ dq)) + u_e
-    v, w = V_bar[:3], V_bar[3:]
-    e_c_dot = np.concatenate([R_ec @ v, 0.5 * (np.trace(R_ec) * np.eye(3) - R_ec.T) @ w])
-    u_d6_dot = -np.diag(gains.control) @ (-Ad_d_inv.T @ W_c @ e_c_dot)
-
-    # Null space by SVD, kept continuous, and the extended task space.
-    S = np.eye(6)[axes]
-    J, J_dot = S @ J6, S @ J6_dot
-    _, s, Vt = np.linalg.svd(J)
-    Z = Vt[m:]
-    if previous_basis is not None and len(Z):
-        U_, _, Vt_ = np.linalg.svd(previous_basis @ Z.T)
-        Z = U_ @ Vt_ @ Z
-    J_pinv = np.linalg.pinv(J)
-    Z_dot = -Z @ J_dot.T @ J_pinv.T
-    if ctrl.null_space == "dynamic":
-        M_dot = C + C.T
-        A = Z @ M @ Z.T
-        A_dot = Z_dot @ M @ Z.T + Z @ M_dot @ Z.T + Z @ M @ Z_dot.T
-        J_n = np.linalg.inv(A) @ Z @ M
-        J_n_dot = np.linalg.inv(A) @ (Z_dot @ M + Z @ M_dot - A_dot @ J_n)
-    else:
-        J_n, J_n_dot = Z, Z_dot
-    J_e = np.vstack([J, J_n])
-    J_e_dot = np.vstack([J_dot, J_n_dot])
-    J_e_inv = np.linalg.inv(J_e)
-    J_e_inv_dot = -J_e_inv @ J_e_dot @ J_e_inv
-
-    # Secondary objective (18).
-    state = RobotState(q, dq, M, M_inv, C, g, J6, J6_dot, g_wc)
-    h = ctrl.objective.gradient(state)
-    h_dot = ctrl.objective.gradient_rate(state, h)
-    D, D_dot = (Z, Z_dot) if ctrl.secondary_direction == "projected" else (J_n, J_n_dot)
-    xnd = ctrl.secondary_gain * D @ h
-    xnd_dot = ctrl.secondary_gain * (D_dot @ h + D @ h_dot)
-
-    # Torque (23) through (20).
-    xed = np.concatenate([S @ u_d6, xnd])
-    xed_dot = np.concatenate([S @ u_d6_dot, xnd_dot])
-    qd_dot = J_e_inv @ xed
-    qd_ddot = J_e_inv @ xed_dot + J_e_inv_dot @ xed
-    xi = J_e @ dq - xed
-    if gains.inertia_shaped:
-        damping = -gains.velocity[0] * M @ (dq - qd_dot)
-    else:
-        damping = -J_e.T @ np.diag(gains.velocity) @ xi
-    tau = M @ qd_ddot + C @ qd_dot + g - J6.T @ nu_c + damping
-    return {
-        "torque": tau,
-        "estimator_input": u_e,
-        "estimate_velocity": V_bar,
-        "control_error": e_c,
-        "estimation_error": e_e,
-        "velocity_error": xi,
-        "desired_velocity": xed,
-        "desired_acceleration": xed_dot,
-        "inverse": J_e_inv,
-        "inverse_rate": J_e_inv_dot,
-        "singular_values": s,
-        "M_inv": M_inv,
-        "basis": Z,
-    }
 
 
 # ---------------------------------------------------------------------------- timing
@@ -586,7 +467,7 @@ def bench_kernel(quick: bool) -> dict:
     import numba
 
     out["numba_version"] = numba.__version__
-    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--kernel-child"]
+    cmd = [sys.executable, BENCH, "--kernel-child"]
     env = _single_thread_env()
     subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)  # make sure the cache is filled
     row = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout.splitlines()[-1])
@@ -617,7 +498,7 @@ LOADING_RUNS = (
 def _loading_child(repeats: int) -> None:
     """Subprocess body: time ``build_experiment`` of each LOADING_RUNS entry, first call in
     this process and later calls [s]; print them as JSON."""
-    from .experiment import build_experiment
+    from pbvs_redundant.experiments.build import build_experiment
 
     rows = []
     for label, config, overrides in LOADING_RUNS:
@@ -641,7 +522,7 @@ def bench_loading(quick: bool) -> dict:
     import example_robot_data
 
     repeats = 3 if quick else 10
-    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--loading-child", str(repeats)]
+    cmd = [sys.executable, BENCH, "--loading-child", str(repeats)]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=True, env=_single_thread_env())
     builds = json.loads(proc.stdout.splitlines()[-1])
     loads = []
@@ -680,7 +561,7 @@ def _loading_lines(loading: dict) -> list[str]:
 
 def bench_memory(quick: bool) -> dict:
     duration = 1.0 if quick else 60.0
-    cmd = [sys.executable, "-m", "pbvs_redundant.bench", "--memory-child", str(duration)]
+    cmd = [sys.executable, BENCH, "--memory-child", str(duration)]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=_single_thread_env())
     row = json.loads(out.stdout.strip().splitlines()[-1])
     row.update({"simulated_s": duration, "dt": 1e-3, "record_every": 1})
@@ -730,7 +611,7 @@ def markdown(results: dict) -> str:
         f"{mach['load_average_at_start']}: other processes share the machine, so compare the "
         f"ratios, taken in one run), Python {mach['python']}, numpy {mach['numpy']}, "
         f"Pinocchio {mach['pinocchio']}, single-threaded BLAS. Mode: {results['mode']}. "
-        "Produced by `python -m pbvs_redundant.bench`.",
+        "Produced by `python benchmarks/bench.py`.",
         "",
         "## One controller step (q, dq, features, g_bar) -> (tau, u_e)",
         "",
@@ -915,7 +796,7 @@ def _single_thread_env() -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pbvs_redundant.bench", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python benchmarks/bench.py", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="few repetitions and short runs (a smoke test)")
     parser.add_argument("--out", default="benchmarks", help="output folder (default: benchmarks)")
     parser.add_argument("--memory-child", type=float, default=None, help=argparse.SUPPRESS)
@@ -946,5 +827,5 @@ if __name__ == "__main__":
     # variables: re-execute once with them in the environment so BLAS starts single-threaded.
     if any(os.environ.get(v) != "1" for v in _THREAD_VARS) or not os.environ.get("PBVS_BENCH_CHILD"):
         env = _single_thread_env()
-        os.execve(sys.executable, [sys.executable, "-m", "pbvs_redundant.bench", *sys.argv[1:]], env)
+        os.execve(sys.executable, [sys.executable, BENCH, *sys.argv[1:]], env)
     sys.exit(main())

@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .exceptions import DivergenceError, FeatureLossError, SingularityError
+from ..exceptions import DivergenceError, FeatureLossError, SingularityError
 from .result import Result
 
 #: Exceptions a simulation loop turns into a stopped run with its recorded prefix.

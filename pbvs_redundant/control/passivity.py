@@ -7,15 +7,15 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from .control_output import ControlOutput
+from ..exceptions import CameraError, ModelError, NonFiniteError, StateError
+from ..gains import Gains
+from ..robot import Robot, RobotState
+from ..se3 import error_vector_of_matrix, rotation_potential
+from ..tasks import SecondaryObjective
 from .estimator import ExactEstimator, ImageEstimator
-from .exceptions import CameraError, ModelError, NonFiniteError, StateError
 from .extended_space import extended_task_space
-from .gains import Gains
 from .null_space import NULL_SPACE_METHODS
-from .robot import Robot, RobotState
-from .se3 import error_vector_of_matrix, rotation_potential
-from .tasks import SecondaryObjective
+from .output import ControlOutput
 
 __all__ = ["ControlOutput", "PassivityController"]
 
@@ -41,7 +41,7 @@ _COMPILED: list = []
 def _kernel():
     """The kernel module when numba compiled it, imported on first use (~0.3 s), or None."""
     if not _COMPILED:
-        from . import kernel
+        from ..compiled import step as kernel
 
         _COMPILED.append(kernel if kernel.AVAILABLE else None)
     return _COMPILED[0]
@@ -276,7 +276,7 @@ class PassivityController:
         else:
             P_h, minus_skew, lam, sign = np.zeros((0, 4)), np.zeros((0, 3, 3)), 1.0, 1.0
         form = objective.compiled_form() if objective is not None else None
-        from .kernel import OBJECTIVE_GIVEN, pack_plan
+        from ..compiled.step import OBJECTIVE_GIVEN, pack_plan
 
         kind, data, q_index, v_index = form if form is not None else (OBJECTIVE_GIVEN, (), (), ())
         self._kernel_image = image

@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from .controller import ControlOutput, PassivityController, _kernel
-from .estimator import ExactEstimator
-from .exceptions import DivergenceError
+from ..control.estimator import ExactEstimator
+from ..control.passivity import ControlOutput, PassivityController, _kernel
+from ..exceptions import DivergenceError
 from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
 __all__ = ["applicable", "run_compiled"]
@@ -67,7 +67,7 @@ def _disturb(sim, table, row0: int, step: int) -> None:
 
 def run_compiled(sim, rec, bar):
     """Integrate ``sim`` into the recorder ``rec``; the Result (or the stop it raises)."""
-    from . import loop_kernel as lk
+    from ..compiled import loop as lk
 
     ctrl, robot = sim.controller, sim.robot
     n, h, steps = robot.nv, sim.dt, sim.steps

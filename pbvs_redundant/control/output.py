@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
+from ..compiled.step import output_layout
 from .extended_space import ExtendedTaskSpace
-from .kernel import output_layout
 from .null_space import dynamically_consistent_jacobian
 
 __all__ = ["ControlOutput"]

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .kernel import (
+from .step import (
     _F_HEAD,
     _F_LAMBDA,
     _F_SIGN,

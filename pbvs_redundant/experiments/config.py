@@ -25,8 +25,8 @@ from typing import Any
 
 import yaml
 
-from .exceptions import ConfigError, PbvsError
-from .robot import Robot, file_digest
+from ..exceptions import ConfigError, PbvsError
+from ..robot import Robot, file_digest
 
 __all__ = [
     "ExperimentConfig",
@@ -728,8 +728,8 @@ def recording_size(config: ExperimentConfig, robot: Robot) -> tuple[int, int, in
     derived from them when the result is made (true e_e, both image feature sets, wall and
     joint-limit distances, the sampled camera's records).
     """
-    from .control_output import layout
-    from .simulation import record_columns
+    from ..control.output import layout
+    from ..simulation.continuous import record_columns
 
     sim = config["simulation"]
     step = sim["control_period"] if sim["mode"] == "sampled" else sim["dt"]

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .camera import FeaturePoints, PinholeCamera
+from ..camera import FeaturePoints, PinholeCamera
+from ..se3 import error_vector
+from ..target import check_feature_points
 from .null_space import solve_spd
-from .se3 import error_vector
-from .target import check_feature_points
 
 __all__ = ["ESTIMATOR_TYPES", "ExactEstimator", "ImageEstimator"]
 

@@ -11,21 +11,17 @@ no visual model), ``camera`` (axes, frustum, reference marker), ``target`` (a pl
 its feature points), ``estimate`` (a translucent ghost of the target), ``obstacles``
 (walls as thin boxes) and ``camera_path`` (a line).
 
-meshcat (a dependency of the package) is imported on first use.
-Servers started here listen on a loopback address only.
+meshcat (a dependency of the package) is imported on first use; the server it draws on
+(``server.MeshcatServer``) listens on a loopback address only. ``serve_result`` serves a run.
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import io
 import math
 import os
 import re
-import subprocess
 import sys
-import threading
 import time
 import warnings
 from collections.abc import Iterable, Sequence
@@ -34,21 +30,12 @@ import numpy as np
 import pinocchio as pin
 
 from ..camera import PinholeCamera
-from ..exceptions import ConfigError, PbvsError, StateError
+from ..exceptions import ConfigError, StateError
 from ..obstacles import Wall
 from ..robot import Robot
-from ._server import check_loopback
+from .server import SERVER_REPLY_TIMEOUT, MeshcatServer, ViewerError, _meshcat
 
-__all__ = [
-    "DEFAULT_ROBOT_COLOR",
-    "MeshcatServer",
-    "SceneViewer",
-    "ViewerDependencyError",
-    "ViewerError",
-    "export_html",
-    "external_references",
-    "serve_result",
-]
+__all__ = ["DEFAULT_ROBOT_COLOR", "SceneViewer", "animation_frames", "external_references", "serve_result"]
 
 #: RGBA of the arm (a saturated orange that nothing else in the scene uses, so a
 #: screenshot shows where the robot is). ``None`` keeps the meshes' own materials.
@@ -79,218 +66,13 @@ VIEW_DIRECTION = (1.0, -1.4, 0.9)
 #: Vertical field of view of meshcat's default perspective camera [deg].
 MESHCAT_FIELD_OF_VIEW = 75.0
 
-#: How long a meshcat server may take to start and to answer one request [s].
-SERVER_START_TIMEOUT = 30.0
-SERVER_REPLY_TIMEOUT = 120.0
-#: How long a meshcat server may take to exit once it failed or was told to stop [s].
-SERVER_EXIT_TIMEOUT = 5.0
-
 #: Most frames an animation may hold. A frame of the Panda scene takes ~0.7 ms to build
 #: and pack and ~13 KB of memory at the peak, and sends 1.5 KB to the browser (measured):
 #: 10**5 frames, 55 min of playback at 30 fps, take over a minute, ~1.3 GB here and a
 #: 150 MB message there. A speed that needs more is a slip, not a slow motion.
 MAX_ANIMATION_FRAMES = 100_000
 
-#: XML namespace names: identifiers written as URLs that a browser never fetches.
-XML_NAMESPACES = (
-    "http://www.w3.org/1999/xhtml",
-    "http://www.w3.org/2000/svg",
-    "http://www.w3.org/1998/Math/MathML",
-    "http://www.w3.org/1999/xlink",
-    "http://www.w3.org/XML/1998/namespace",
-    "http://www.w3.org/2000/xmlns/",
-)
-
 ROOT = "pbvs"
-_SERVER_SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_server.py")
-_URL = re.compile(r"""(?:https?:)?//[A-Za-z0-9.\-]+\.[A-Za-z]{2,}[^\s"'`<>)\\]*""")
-_ATTRIBUTE_URL = re.compile(r"""(?:src|href|action|poster)\s*=\s*["']?\s*(?:https?:)?//""", re.I)
-
-
-class ViewerError(PbvsError, RuntimeError):
-    """The meshcat server could not start or stopped answering, or an export is not offline."""
-
-
-class ViewerDependencyError(PbvsError, ImportError):
-    """The optional meshcat dependency is missing."""
-
-
-def _meshcat():
-    try:
-        import meshcat
-        import meshcat.animation
-        import meshcat.geometry
-    except ImportError as exc:
-        raise ViewerDependencyError(
-            "the meshcat viewer needs meshcat, a dependency of pbvs_redundant missing from this "
-            "environment: reinstall with pip install -e '.[full]'"
-        ) from exc
-    return meshcat
-
-
-# ---------------------------------------------------------------------------- server
-class MeshcatServer:
-    """A meshcat server in a child process, listening on a loopback address only.
-
-    meshcat's own ``Visualizer()`` starts a server whose web port listens on every
-    interface; this one pins both the web and the ZeroMQ socket to ``host``. The server
-    exits when this process ends, however it ends (SIGKILL included): it watches a pipe
-    whose write end only this process holds.
-
-    Args:
-        host: Loopback address (``127.0.0.1``, ``::1`` or ``localhost``).
-        port: Web port; default the first free one from 7000.
-        timeout: Seconds to wait for the server to report its URLs.
-
-    Attributes:
-        zmq_url: Where Python clients send commands (``tcp://127.0.0.1:6000``).
-        web_url: What a browser opens (``http://127.0.0.1:7000/static/``,
-            ``http://[::1]:7000/static/``).
-
-    Raises:
-        ConfigError: ``host`` is not a loopback address, or the server cannot listen on
-            it or on ``port`` (the server's own message: a port in use, an address this
-            machine lacks).
-        ViewerError: The server exited for another reason (its message), or did not
-            report its URLs within ``timeout``.
-    """
-
-    def __init__(
-        self,
-        host: str = "127.0.0.1",
-        port: int | None = None,
-        timeout: float = SERVER_START_TIMEOUT,
-    ):
-        _meshcat()
-        try:
-            self.host = check_loopback(host)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-        args = [sys.executable, "-u", _SERVER_SCRIPT, "--host", self.host]
-        args += ["--parent", str(os.getpid())]
-        if port is not None:
-            args += ["--port", str(int(port))]
-        # A session of its own: Ctrl-C in a terminal reaches the parent, which closes us.
-        # stdin is the pipe the server watches: it reaches EOF when this process dies.
-        self.process = subprocess.Popen(
-            args,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            start_new_session=True,
-        )
-        atexit.register(self.close)
-        urls, ended = self._read_urls(timeout)
-        if "zmq_url" not in urls or "web_url" not in urls:
-            self._fail_start(timeout, ended)
-        self.zmq_url = urls["zmq_url"]
-        self.web_url = urls["web_url"]
-
-    def _read_urls(self, timeout: float) -> tuple[dict[str, str], bool]:
-        """The ``key=value`` lines the server prints once it listens (fewer if it exits),
-        and whether its output ended (it exited) before ``timeout``."""
-        lines: list[str] = []
-
-        def read():
-            for _ in range(2):
-                line = self.process.stdout.readline().decode("utf-8", "replace").strip()
-                if not line:
-                    return
-                lines.append(line)
-
-        reader = threading.Thread(target=read, daemon=True)
-        reader.start()
-        reader.join(timeout)
-        return dict(line.split("=", 1) for line in lines if "=" in line), not reader.is_alive()
-
-    def _fail_start(self, timeout: float, ended: bool):
-        """Stop the server that did not start and raise what it said."""
-        from ._server import EXIT_ADDRESS
-
-        code = None
-        if ended:  # its output ended: it is exiting, having said why on stderr
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                code = self.process.wait(timeout=SERVER_EXIT_TIMEOUT)
-        if code is None:
-            self.close()
-            raise ViewerError(
-                f"the meshcat server on {self.host} did not report its URLs within {timeout:g} s"
-            ) from None
-        message = self._last_error_line()
-        self.close()
-        if code == EXIT_ADDRESS:
-            raise ConfigError(message)
-        raise ViewerError(
-            f"the meshcat server on {self.host} exited with code {code} before listening: "
-            f"{message or 'no error output'}"
-        )
-
-    def _last_error_line(self) -> str:
-        """The last line the (exited) server wrote on stderr: what went wrong."""
-        try:
-            text = self.process.stderr.read().decode("utf-8", "replace")
-        except (OSError, ValueError):
-            return ""
-        lines = [line.strip() for line in text.splitlines() if line.strip()]
-        return lines[-1][-500:] if lines else ""
-
-    @property
-    def alive(self) -> bool:
-        return self.process.poll() is None
-
-    def visualizer(self):
-        """A ``meshcat.Visualizer`` connected to this server (requests time out)."""
-        meshcat = _meshcat()
-        import zmq
-
-        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
-            try:
-                window = _window_class()(self.zmq_url, start_server=False, server_args=[])
-            except zmq.Again:
-                raise ViewerError(
-                    f"the meshcat server did not answer within {SERVER_REPLY_TIMEOUT:g} s "
-                    "while connecting"
-                ) from None
-        return meshcat.Visualizer(window=window)
-
-    def close(self) -> None:
-        """Stop the server process (only the one this object started)."""
-        atexit.unregister(self.close)
-        proc = self.process
-        if proc.stdin is not None and not proc.stdin.closed:
-            with contextlib.suppress(OSError):
-                proc.stdin.close()
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=SERVER_EXIT_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for stream in (proc.stdout, proc.stderr):
-            if stream is not None and not stream.closed:
-                stream.close()
-
-    def __repr__(self) -> str:
-        state = "running" if self.alive else "stopped"
-        return f"MeshcatServer({getattr(self, 'web_url', '?')!r}, {state})"
-
-
-def _window_class():
-    """meshcat's client window with a socket that times out and may connect over IPv6."""
-    import zmq
-    from meshcat.visualizer import ViewerWindow
-
-    class Window(ViewerWindow):
-        def connect_zmq(self):
-            sock = self.context.socket(zmq.REQ)
-            sock.setsockopt(zmq.IPV6, 1)  # tcp://[::1]:port; IPv4 addresses work as before
-            sock.setsockopt(zmq.RCVTIMEO, int(SERVER_REPLY_TIMEOUT * 1000))
-            sock.setsockopt(zmq.LINGER, 0)
-            sock.connect(self.zmq_url)
-            self.zmq_socket = sock
-
-    return Window
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -370,6 +152,22 @@ def animation_frames(duration: float, fps: float, speed: float, name: str = "spe
     return math.ceil(float(duration) * fps / speed) + 1
 
 
+#: XML namespace names: identifiers written as URLs that a browser never fetches.
+XML_NAMESPACES = (
+    "http://www.w3.org/1999/xhtml",
+    "http://www.w3.org/2000/svg",
+    "http://www.w3.org/1998/Math/MathML",
+    "http://www.w3.org/1999/xlink",
+    "http://www.w3.org/XML/1998/namespace",
+    "http://www.w3.org/2000/xmlns/",
+)
+
+_URL = re.compile(r"""(?:https?:)?//[A-Za-z0-9.\-]+\.[A-Za-z]{2,}[^\s"'`<>)\\]*""")
+_ATTRIBUTE_URL = re.compile(r"""(?:src|href|action|poster)\s*=\s*["']?\s*(?:https?:)?//""", re.I)
+
+
+
+
 def external_references(html: str) -> list[str]:
     """URLs in ``html`` that a browser could fetch (XML namespace names excluded).
 
@@ -393,6 +191,7 @@ def external_references(html: str) -> list[str]:
     return sorted(set(found))
 
 
+# ---------------------------------------------------------------------------- entry points
 def _obstacles_from(result, obstacles) -> list[Wall]:
     """``obstacles`` if given, else the walls recorded in the result's metadata."""
     if obstacles is not None:
@@ -980,47 +779,6 @@ def _recoloured(visual_model: pin.GeometryModel, color) -> pin.GeometryModel:
             obj.meshPath = ""
             obj.meshScale = np.ones(3)
     return model
-
-
-# ---------------------------------------------------------------------------- entry points
-def export_html(
-    robot: Robot,
-    result,
-    camera: PinholeCamera,
-    points,
-    reference_pose,
-    obstacles: Sequence[Wall] | None = None,
-    path: str | os.PathLike = "animation.html",
-    *,
-    fps: float = 30.0,
-    speed: float = 1.0,
-    robot_color=DEFAULT_ROBOT_COLOR,
-    view_direction=VIEW_DIRECTION,
-) -> str:
-    """Write the run as a self-contained meshcat animation page that opens offline.
-
-    Args:
-        robot, camera, points, reference_pose: As for ``SceneViewer``.
-        result: A ``Result`` (or mapping) with t, q, g_co, g_co_est (camera_position optional).
-        obstacles: Walls; ``None`` takes those recorded in ``result.metadata``.
-        path: The HTML file to write.
-        fps, speed: Animation frame rate [1/s] and playback speed (1 = real time).
-
-    Returns:
-        ``path``. A temporary meshcat server on 127.0.0.1 builds the page and is stopped.
-    """
-    walls = _obstacles_from(result, obstacles)
-    with SceneViewer(
-        robot,
-        camera,
-        points,
-        reference_pose,
-        walls,
-        robot_color=robot_color,
-        view_direction=view_direction,
-    ) as viewer:
-        viewer.set_animation(result, fps=fps, speed=speed, play=True)
-        return viewer.save_html(path)
 
 
 def serve_result(

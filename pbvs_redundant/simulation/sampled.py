@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .camera import PinholeCamera
-from .estimator import ImageEstimator
+from ..camera import PinholeCamera
+from ..control.estimator import ImageEstimator
 
 __all__ = ["MIN_FEATURES", "Image", "SampledCamera"]
 
@@ -290,8 +290,8 @@ def run_sampled(sim, progress=False):
     exact for the V_bar held over the period. The storage and the balance terms are
     recorded at the control instants (the balance is no identity here).
     """
-    from .exceptions import DivergenceError, FeatureLossError
-    from .simulation import _progress_bar, _Recorder
+    from ..exceptions import DivergenceError, FeatureLossError
+    from .continuous import _progress_bar, _Recorder
     from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
     robot, plant, controller = sim.robot, sim.plant, sim.controller

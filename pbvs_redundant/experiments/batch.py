@@ -79,17 +79,11 @@ from typing import Any
 
 import numpy as np
 
-from .config import (
-    ExperimentConfig,
-    read_yaml,
-    referenced_files,
-    set_key_path,
-    validate_config,
-)
-from .exceptions import ConfigError, PbvsError, ResultError, SimulationError
-from .output import atomic_directory, check_output, write_run
-from .result import Result
-from .robot import file_digest
+from ..exceptions import ConfigError, PbvsError, ResultError, SimulationError
+from ..robot import file_digest
+from ..simulation.result import Result
+from .config import ExperimentConfig, read_yaml, referenced_files, set_key_path, validate_config
+from .folders import atomic_directory, check_output, write_run
 
 __all__ = [
     "DEFAULT_SUMMARY_METRICS",
@@ -393,8 +387,8 @@ def metric_names() -> tuple[tuple[str, ...], str]:
     metric that some run can have is there. Lists and flags are left out: they are not
     plotted.
     """
-    from .output import SETTLING_TIME, tracking_metrics
-    from .result import Result
+    from ..simulation.result import Result
+    from .folders import SETTLING_TIME, tracking_metrics
 
     t = np.linspace(0.0, 4.0 * SETTLING_TIME, 5)
     k, n, r = len(t), 3, 1
@@ -685,7 +679,7 @@ def execute_run(config: ExperimentConfig, figures: bool = True) -> RunOutcome:
     stop early keep their recorded prefix; any other exception becomes ``error``.
     """
     try:
-        from .experiment import build_experiment
+        from .build import build_experiment
 
         experiment = build_experiment(config)
         try:

@@ -15,24 +15,20 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from . import compiled_loop, loop_kernel
-from .camera import PinholeCamera
-from .controller import ControlOutput, PassivityController
-from .estimator import ExactEstimator
-from .exceptions import (
-    DivergenceError,
-    ModelError,
-    SingularityWarning,
-    StateError,
-)
-from .obstacles import Wall
+from ..camera import PinholeCamera
+from ..compiled import loop as loop_kernel
+from ..control.estimator import ExactEstimator
+from ..control.passivity import ControlOutput, PassivityController
+from ..exceptions import DivergenceError, ModelError, SingularityWarning, StateError
+from ..obstacles import Wall
+from ..robot import Robot
+from ..se3 import error_vector
+from ..target import Motion, StaticMotion, check_feature_points
+from ..tasks import JointLimitObjective
+from . import compiled as compiled_loop
 from .result import Result, json_number
-from .robot import Robot
-from .sampling import SampledCamera, run_sampled
-from .se3 import error_vector
+from .sampled import SampledCamera, run_sampled
 from .stops import STOPPING, deferred_interrupts, finish, stop_status
-from .target import Motion, StaticMotion, check_feature_points
-from .tasks import JointLimitObjective
 
 __all__ = ["Simulation"]
 
@@ -173,7 +169,7 @@ class Simulation:
         """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
         if self.plant is not self.robot or not getattr(self.controller, "use_kernel", False):
             return None
-        from .controller import _kernel
+        from ..control.passivity import _kernel
 
         kernel = _kernel()
         return None if kernel is None else kernel.forward_dynamics

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 from matplotlib.figure import Figure
 
-from .result import Result
+from ..simulation.result import Result
 
 __all__ = [
     "draw_arm_sequence",
