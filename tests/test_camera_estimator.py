@@ -1,7 +1,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import SQUARE
+from helpers import SQUARE
 
 import pbvs_redundant as pb
 

@@ -1,4 +1,4 @@
-"""The viewer commands: ``run --html`` (animation.html, Result.to_html), ``view RESULT_DIR``,
+"""The viewer commands: ``run --html`` (animation.html, visualization.export_html), ``view RESULT_DIR``,
 and the tracking metrics every run writes."""
 
 from __future__ import annotations

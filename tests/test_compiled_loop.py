@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_Q0, build_run
+from helpers import PANDA_Q0, build_run
 
 import pbvs_redundant as pb
 from pbvs_redundant.compiled import step as kernel
@@ -129,7 +129,7 @@ def test_a_singular_stop_and_the_warning_match(planar):
 
 
 def test_where_the_compiled_loop_applies(planar, panda):
-    from conftest import PLANAR_URDF
+    from helpers import PLANAR_URDF
 
     sim = build_run(planar, PLANAR_Q0, optical_axis="-z", depth=0.6)
     assert compiled_loop.applicable(sim) == kernel.AVAILABLE

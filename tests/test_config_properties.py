@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from conftest import PLANAR_URDF
+from helpers import PLANAR_URDF
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

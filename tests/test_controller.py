@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_Q0, PAPER_K_C, SQUARE, random_state
+from helpers import PANDA_Q0, PAPER_K_C, SQUARE, random_state
 
 import pbvs_redundant as pb
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PAPER_K_C, SQUARE
+from helpers import PAPER_K_C, SQUARE
 
 import pbvs_redundant as pb
 from pbvs_redundant.control.kinematic import KinematicController

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import PANDA_Q0, build_run
+from helpers import PANDA_Q0, build_run
 
 import pbvs_redundant as pb
 

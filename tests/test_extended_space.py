@@ -1,7 +1,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import random_state
+from helpers import random_state
 
 from pbvs_redundant.control.extended_space import extended_task_space
 

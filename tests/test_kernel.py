@@ -3,7 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_Q0, PAPER_K_C, SQUARE, build_run, random_state
+from helpers import PANDA_Q0, PAPER_K_C, SQUARE, build_run, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.compiled import step as kernel

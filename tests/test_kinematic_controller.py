@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import PANDA_Q0, SQUARE, random_state
+from helpers import PANDA_Q0, SQUARE, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.control.kinematic import KinematicController

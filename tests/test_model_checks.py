@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_FINGERS, PLANAR_URDF, ROOT
+from helpers import PANDA_FINGERS, PLANAR_URDF, ROOT
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf
@@ -159,7 +159,7 @@ def test_a_base_joint_coaxial_with_the_first_joint_over_a_massless_link_is_refus
 
 def test_a_simulation_built_by_hand_refuses_a_singular_inertia_too():
     """The Python API path: Simulation checks M(q0) of its plant as build_experiment does."""
-    from conftest import build_run
+    from helpers import build_run
 
     robot = pb.Robot.from_urdf_string(arm(base_mass=False), "camera", task_axes=PLANAR_AXES, base_joint="rz")
     q0 = robot.neutral() + 0.3

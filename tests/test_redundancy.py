@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import build_run
+from helpers import build_run
 
 import pbvs_redundant as pb
 

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from conftest import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, ROOT, random_state
+from helpers import PANDA_FINGERS, PANDA_Q0, PLANAR_URDF, ROOT, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf

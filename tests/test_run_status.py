@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import PANDA_Q0, build_run
+from helpers import PANDA_Q0, build_run
 
 import pbvs_redundant as pb
 from pbvs_redundant.experiments.batch import expand_sweep, run_batch

@@ -1,7 +1,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PANDA_FINGERS, random_state
+from helpers import PANDA_FINGERS, random_state
 
 import pbvs_redundant as pb
 from pbvs_redundant.tasks import manipulability
