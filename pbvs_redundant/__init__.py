@@ -33,8 +33,7 @@ from .simulation.continuous import Simulation
 from .simulation.result import Result
 from .target import CallableMotion, CircleMotion, LineMotion, StaticMotion
 from .tasks import CustomObjective, JointLimitObjective, ManipulabilityObjective, PostureObjective, SecondaryObjective
-
-__version__ = "0.1.0"
+from .version import __version__
 
 __all__ = [
     "AXIS_NAMES",

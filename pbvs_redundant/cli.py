@@ -104,13 +104,16 @@ def _write_outputs(args, result, robot, directory: str, experiment=None) -> dict
 
 def _write_html(result, experiment, path: str) -> str:
     """``animation.html`` of a run, with the experiment's walls (their sizes included)."""
-    return result.to_html(
-        path,
+    from .visualization import export_html
+
+    return export_html(
         experiment.robot,
+        result,
         experiment.camera,
         experiment.simulation.points,
         experiment.controller.reference_pose,
         experiment.obstacles,
+        path=path,
     )
 
 
@@ -525,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--debug", action="store_true", help="show tracebacks instead of one-line errors"
     )
-    from . import __version__
+    from .version import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(

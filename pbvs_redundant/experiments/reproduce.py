@@ -369,7 +369,7 @@ def _describe_choices(config: dict) -> list[str]:
 
 
 def _report(rep: Reproduction, configs, figure_paths, root: str, total: float) -> str:
-    from .. import __version__
+    from ..version import __version__
 
     mode = "quick (shortened: " + ", ".join(QUICK_OVERRIDES) + ")" if rep.quick else "full"
     now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")

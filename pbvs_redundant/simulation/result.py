@@ -277,36 +277,6 @@ class Result:
         os.replace(tmp_json, final_json)
         return directory
 
-    def to_html(
-        self,
-        path: str | os.PathLike,
-        robot,
-        camera,
-        points,
-        reference_pose,
-        obstacles=None,
-        **options,
-    ) -> str:
-        """Write the run as a self-contained meshcat animation page (``animation.html``).
-
-        A thin call of ``visualization.export_html`` (needs the ``viz`` extra).
-
-        Args:
-            path: The HTML file to write.
-            robot, camera, points, reference_pose: The run's arm, camera, feature points
-                (k, 3) [m] and g_d.
-            obstacles: Walls; ``None`` takes those recorded in ``metadata``.
-            **options: ``fps``, ``speed``, ``robot_color``, ``view_direction``.
-
-        Returns:
-            ``path``.
-        """
-        from ..visualization import export_html
-
-        return export_html(
-            robot, self, camera, points, reference_pose, obstacles, path=path, **options
-        )
-
     @classmethod
     def load(cls, directory: str | os.PathLike) -> Result:
         """Read a result written by ``save``.
