@@ -33,7 +33,7 @@ from .simulation.continuous import Simulation
 from .simulation.result import Result
 from .target import CallableMotion, CircleMotion, LineMotion, StaticMotion
 from .tasks import CustomObjective, JointLimitObjective, ManipulabilityObjective, PostureObjective, SecondaryObjective
-from .version import __version__
+from .version import __version__  # noqa: F401 - the package version, pbvs_redundant.__version__
 
 __all__ = [
     "AXIS_NAMES",

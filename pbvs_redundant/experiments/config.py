@@ -724,12 +724,12 @@ def recording_size(config: ExperimentConfig, robot: Robot) -> tuple[int, int, in
 
     Samples: the recorder's rows (``steps // record_every + 2``; a step is ``dt``, or the
     control period in the sampled mode). Per sample: the recorder's row
-    (``simulation.record_columns``), the joint origins with obstacles, and the series
+    (``simulation.recorder.record_columns``), the joint origins with obstacles, and the series
     derived from them when the result is made (true e_e, both image feature sets, wall and
     joint-limit distances, the sampled camera's records).
     """
     from ..control.output import layout
-    from ..simulation.continuous import record_columns
+    from ..simulation.recorder import record_columns
 
     sim = config["simulation"]
     step = sim["control_period"] if sim["mode"] == "sampled" else sim["dt"]

@@ -291,7 +291,7 @@ def run_sampled(sim, progress=False):
     recorded at the control instants (the balance is no identity here).
     """
     from ..exceptions import DivergenceError, FeatureLossError
-    from .continuous import _progress_bar, _Recorder
+    from .recorder import Recorder, progress_bar
     from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
     robot, plant, controller = sim.robot, sim.plant, sim.controller
@@ -300,7 +300,7 @@ def run_sampled(sim, progress=False):
     T, n_sub, h = sim.control_period, sim.substeps, sim.dt
     steps = sim.control_steps
     controller.reset()
-    rec = _Recorder(sim, steps // sim.record_every + 2)
+    rec = Recorder(sim, steps // sim.record_every + 2)
     k_pts = len(sim.points)
     extra = {
         "visible_features": np.zeros(rec.a["t"].shape[0]),
@@ -314,7 +314,7 @@ def run_sampled(sim, progress=False):
     zero = np.zeros(robot.nv)
     dissipated = supplied = supplied_abs = 0.0
     walls = bool(sim.obstacles)
-    bar = _progress_bar(progress, steps)
+    bar = progress_bar(progress, steps)
     start = time.perf_counter()
     V0 = None
     status, message, error = "complete", "", None
