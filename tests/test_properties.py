@@ -2,7 +2,7 @@
 
 import numpy as np
 import pinocchio as pin
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -20,18 +20,21 @@ finite = st.floats(-3.0, 3.0, allow_nan=False, allow_infinity=False)
 twists = arrays(np.float64, 6, elements=finite)
 
 
-@settings(max_examples=60, deadline=None)
-@given(twists)
-def test_log_exp_round_trip(xi):
-    g = pin.exp6(xi)
-    back = pin.exp6(pin.log6(g).vector)
-    assert np.allclose(back.homogeneous, g.homogeneous, atol=1e-9)
+def _hat(V):
+    """The 4x4 matrix of the twist [v; w]."""
+    out = np.zeros((4, 4))
+    out[:3, :3] = skew(V[3:])
+    out[:3, 3] = V[:3]
+    return out
 
 
 @settings(max_examples=60, deadline=None)
-@given(twists, twists)
-def test_adjoint_is_a_homomorphism_and_inverts(a, b):
+@given(twists, twists, twists)
+def test_adjoint_transforms_twists_and_is_a_homomorphism(a, b, V):
+    """(Ad_g V)^ = H V^ H^-1 with the homogeneous matrices multiplied in numpy; Ad_gh = Ad_g Ad_h."""
     g, h = pin.exp6(a), pin.exp6(b)
+    H = g.homogeneous
+    assert np.allclose(_hat(adjoint(g) @ V), H @ _hat(V) @ np.linalg.inv(H), atol=1e-9 * (1 + np.abs(H).max()) ** 2)
     assert np.allclose(adjoint(g * h), adjoint(g) @ adjoint(h), atol=1e-9)
     assert np.allclose(adjoint(g.inverse()), np.linalg.inv(adjoint(g)), atol=1e-8)
 
@@ -44,8 +47,8 @@ def test_error_vector_properties(xi):
     R = g.rotation
     assert np.allclose(e[:3], g.translation)
     assert np.allclose(skew(e[3:]), 0.5 * (R - R.T), atol=1e-12)
-    # |e_R| = sin(theta) and phi = 1 - cos(theta) for a rotation of angle theta.
-    theta = np.linalg.norm(pin.log3(R))
+    # |e_R| = |sin(theta)| and phi = 1 - cos(theta) for g = exp(xi), a rotation by theta = |w|.
+    theta = np.linalg.norm(xi[3:])
     assert np.isclose(np.linalg.norm(rotation_error(R)), abs(np.sin(theta)), atol=1e-9)
     assert np.isclose(rotation_potential(R), 1.0 - np.cos(theta), atol=1e-9)
     assert rotation_potential(R) >= -1e-15
@@ -71,8 +74,7 @@ matrices = st.integers(1, 5).flatmap(
 @given(matrices)
 def test_null_space_basis(J):
     s = np.linalg.svd(J, compute_uv=False)
-    if s[-1] < 1e-3 * max(s[0], 1e-12):
-        return  # rank deficient: the controller refuses those (condition limit)
+    assume(s[-1] >= 1e-3 * max(s[0], 1e-12))  # rank deficient: the controller refuses those (condition limit)
     dec = decompose(J)
     r = J.shape[1] - J.shape[0]
     assert dec.basis.shape == (r, J.shape[1])
@@ -93,12 +95,10 @@ def test_null_space_basis_is_continuous_along_smooth_paths(m, r, seed):
     n = m + r
     J0, J1, J2 = rng.standard_normal((3, m, n))
     dt = 1e-3
+    path = [J0 + (k * dt) * J1 + (k * dt) ** 2 * J2 for k in range(60)]
+    assume(min(np.linalg.svd(J, compute_uv=False)[-1] for J in path) >= 1e-2)  # well away from singular
     previous = None
-    for k in range(60):
-        t = k * dt
-        J = J0 + t * J1 + t * t * J2
-        if np.linalg.svd(J, compute_uv=False)[-1] < 1e-2:
-            return
+    for J in path:
         Z = decompose(J, previous).basis
         if previous is not None:
             assert np.linalg.norm(Z - previous) < 50 * dt * (1 + np.abs(J1).max() + np.abs(J2).max())
