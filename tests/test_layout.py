@@ -132,3 +132,18 @@ def test_no_module_shadows_the_standard_library():
     a neighbour named like a standard module (html.py) would replace it."""
     shadowing = sorted(m for m in MODULES if m.split(".")[-1] in sys.stdlib_module_names)
     assert not shadowing, shadowing
+
+
+def test_both_controllers_follow_the_controller_protocol(planar):
+    """What the simulation reads of a controller is the protocol, for both of the package's."""
+    import pbvs_redundant as pb
+    from pbvs_redundant.control.kinematic import KinematicController
+    from pbvs_redundant.control.protocol import Controller
+
+    gains = pb.Gains.create(planar.n, K_xi=20.0, K_c=100.0, K_e=50.0, W_c=0.1, W_e=1.0)
+    estimator = pb.ExactEstimator()
+    reference = pb.make_pose([0, 0, -0.8])
+    passivity = pb.PassivityController(planar, gains, reference, estimator)
+    kinematic = KinematicController(planar, gains, reference, estimator, 50.0, [0.35, 0.52, 0.35, 0.0])
+    assert isinstance(passivity, Controller) and passivity.passive
+    assert isinstance(kinematic, Controller) and not kinematic.passive

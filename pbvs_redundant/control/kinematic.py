@@ -33,19 +33,12 @@ import pinocchio as pin
 from ..exceptions import ModelError
 from ..gains import Gains
 from ..robot import Robot, RobotState
-from ..se3 import error_vector, rotation_potential
 from ..tasks import SecondaryObjective
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import ExtendedTaskSpace
 from .null_space import decompose
-from .passivity import (
-    ControlOutput,
-    check_finite,
-    checked_measurement,
-    control_storage,
-    step_by_update,
-    visual_feedback,
-)
+from .passivity import ControlOutput, check_finite, checked_measurement, step_by_update
+from .visual_feedback import control_storage, estimation_storage, estimation_supply, visual_feedback
 
 __all__ = ["KinematicController"]
 
@@ -195,17 +188,8 @@ class KinematicController:
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
         """1/2 w_pe |p_ee|^2 + w_re phi(R_ee) of (27) for a (true) g_ee (recorded in V)."""
-        w_pe, w_re = self.gains.estimation_weight
-        p = estimation_error_pose.translation
-        return 0.5 * w_pe * float(p @ p) + w_re * rotation_potential(estimation_error_pose.rotation)
+        return estimation_storage(self.gains, estimation_error_pose)
 
-    def estimation_supply(
-        self, estimation_error_pose: pin.SE3, object_velocity: np.ndarray
-    ) -> float:
+    def estimation_supply(self, estimation_error_pose: pin.SE3, object_velocity: np.ndarray) -> float:
         """e_e^T W_e Ad(R_ee) V_wo^b, as for the passivity-based law (recorded only)."""
-        e_e = error_vector(estimation_error_pose)
-        R = estimation_error_pose.rotation
-        w_pe, w_re = self.gains.estimation_weight
-        return w_pe * float(e_e[:3] @ (R @ object_velocity[:3])) + w_re * float(
-            e_e[3:] @ object_velocity[3:]
-        )
+        return estimation_supply(self.gains, estimation_error_pose, object_velocity)

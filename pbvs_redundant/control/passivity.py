@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 import pinocchio as pin
 
 from ..exceptions import CameraError, ModelError, NonFiniteError, StateError
 from ..gains import Gains
 from ..robot import Robot, RobotState
-from ..se3 import error_vector_of_matrix, rotation_potential
 from ..tasks import SecondaryObjective
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
 from .null_space import NULL_SPACE_METHODS
 from .output import ControlOutput
+from .visual_feedback import control_storage, estimation_storage, estimation_supply, visual_feedback
 
 __all__ = ["ControlOutput", "PassivityController"]
 
@@ -59,44 +57,6 @@ class _Setting:
     def __set__(self, obj, value):
         obj.__dict__[self.slot] = value
         obj._plan = None
-
-
-class VisualFeedback(NamedTuple):
-    """The visual feedback system at one instant, shared by every controller of the package.
-
-    Attributes:
-        H_ec: g_ec = g_d^-1 g_bar_co of (8) as a 4x4 matrix.
-        e_c: Control error (6,).
-        e_e: Estimation error (6,) from the estimator's measurement.
-        We_c: W_c e_c (6,).
-        nu_e: Ad(e^-xi theta_ec) W_c e_c - W_e e_e (6,), the last output of (26).
-        u_e: Estimator input -K_e nu_e of (31) (6,).
-        V_bar: Body velocity of g_bar_co by (5) (6,).
-    """
-
-    H_ec: np.ndarray
-    e_c: np.ndarray
-    e_e: np.ndarray
-    We_c: np.ndarray
-    nu_e: np.ndarray
-    u_e: np.ndarray
-    V_bar: np.ndarray
-
-
-def visual_feedback(H_d_inv, W_c, W_e, minus_K_e, estimator, measurement, g_bar: pin.SE3, J6, dq) -> VisualFeedback:
-    """e_c, e_e, u_e and the estimator velocity of (5)-(9), (26), (31) on 4x4 matrices.
-
-    ``H_d_inv`` is g_d^-1 (4, 4); ``W_c``, ``W_e`` the weight diagonals (6,); ``minus_K_e`` is -K_e (6,).
-    """
-    H_ec = H_d_inv @ g_bar.homogeneous
-    e_c = error_vector_of_matrix(H_ec)
-    e_e = estimator.estimation_error(measurement, g_bar)
-    We_c = W_c * e_c
-    nu_e = (We_c.reshape(2, 3) @ H_ec[:3, :3]).reshape(6)  # [R_ec^T We_p; R_ec^T We_R]
-    nu_e -= W_e * e_e
-    u_e = minus_K_e * nu_e
-    V_bar = u_e - g_bar.inverse().action @ (J6 @ dq)
-    return VisualFeedback(H_ec, e_c, e_e, We_c, nu_e, u_e, V_bar)
 
 
 def checked_state(robot: Robot, q, dq) -> tuple[np.ndarray, np.ndarray]:
@@ -173,13 +133,6 @@ def step_by_update(controller, q, dq, measurement, object_pose_estimate: pin.SE3
     return controller.compute(state, measurement, object_pose_estimate, commit)
 
 
-def control_storage(gains: Gains, e_c: np.ndarray, trace: float) -> float:
-    """1/2 w_pc |p_ec|^2 + w_rc phi(R_ec) of (27), with trace = tr(R_ec)."""
-    w_pc, w_rc = gains.control_weight
-    p_ec = e_c[:3]
-    return 0.5 * w_pc * float(p_ec @ p_ec) + w_rc * (0.5 * (3.0 - trace))
-
-
 class PassivityController:
     """u = -K N chi of (31) with the torque of (23), for any arm the ``Robot`` describes.
 
@@ -199,6 +152,9 @@ class PassivityController:
             projection of h, which need not climb H (on the paper's Sim. I start it descends).
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
     """
+
+    #: V of (27) is this law's storage function (the ``Controller`` protocol).
+    passive = True
 
     gains = _Setting()
     reference_pose = _Setting()
@@ -521,19 +477,8 @@ class PassivityController:
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
         """1/2 w_pe |p_ee|^2 + w_re phi(R_ee) of (27) for a (true) g_ee."""
-        w_pe, w_re = self.gains.estimation_weight
-        H = estimation_error_pose.homogeneous
-        p = H[:3, 3]
-        return 0.5 * w_pe * float(p @ p) + w_re * rotation_potential(H[:3, :3])
+        return estimation_storage(self.gains, estimation_error_pose)
 
     def estimation_supply(self, estimation_error_pose: pin.SE3, object_velocity: np.ndarray) -> float:
         """e_e^T W_e Ad(R_ee) V_wo^b: the power the moving target feeds into (27) through (7)."""
-        # Plain floats: a dozen products are cheaper than the numpy calls that would do them.
-        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz), _ = estimation_error_pose.homogeneous.tolist()
-        vx, vy, vz, wx, wy, wz = np.asarray(object_velocity, dtype=float).tolist()
-        w_pe, w_re = self.gains.estimation_weight
-        linear = px * (r00 * vx + r01 * vy + r02 * vz) + py * (r10 * vx + r11 * vy + r12 * vz) + pz * (
-            r20 * vx + r21 * vy + r22 * vz
-        )
-        angular = 0.5 * ((r21 - r12) * wx + (r02 - r20) * wy + (r10 - r01) * wz)
-        return float(w_pe * linear + w_re * angular)
+        return estimation_supply(self.gains, estimation_error_pose, object_velocity)

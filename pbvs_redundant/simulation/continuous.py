@@ -17,7 +17,9 @@ import pinocchio as pin
 
 from ..camera import PinholeCamera
 from ..control.estimator import ExactEstimator
-from ..control.passivity import ControlOutput, PassivityController
+from ..control.passivity import ControlOutput
+from ..control.protocol import Controller
+from ..control.visual_feedback import disturbance_supply, estimation_supply, storage
 from ..exceptions import DivergenceError, ModelError, SingularityWarning, StateError
 from ..obstacles import Wall
 from ..robot import Robot
@@ -49,7 +51,8 @@ class Simulation:
 
     Args:
         robot: The arm; it is also the plant unless ``plant`` is given.
-        controller: The passivity-based controller (its estimator sees the measurements).
+        controller: A ``Controller`` (the passivity-based law or the kinematic baseline); its
+            estimator sees the measurements.
         camera: The camera model (features are recorded with it).
         points: Feature points in the object frame (k, 3) [m].
         q0: Initial configuration (nq,) or joint angles (nv,).
@@ -84,7 +87,7 @@ class Simulation:
     def __init__(
         self,
         robot: Robot,
-        controller: PassivityController,
+        controller: Controller,
         camera: PinholeCamera,
         points,
         q0,
@@ -180,7 +183,7 @@ class Simulation:
         self.mode = mode
         # The runaway-energy test needs V(t) <= V(0) + supplied energy, which only the
         # passive law in continuous time guarantees.
-        self._check_energy = mode == "continuous" and getattr(self.controller, "passive", True)
+        self._check_energy = mode == "continuous" and self.controller.passive
         self.sampled_camera = None
         if mode == "continuous":
             return
@@ -251,7 +254,7 @@ class Simulation:
         else:
             tau_d = np.asarray(self.disturbance(t), float)
             tau = tau + tau_d
-            supply = float(out.joint_velocity_error @ tau_d)
+            supply = disturbance_supply(out, tau_d)
         ddq = self._forward_dynamics(q, dq, tau)
         # The storage and the true g_ee are only read at committed (recorded) evaluations;
         # intermediate RK4 stages need g_ee only for the supply of a moving target.
@@ -260,11 +263,11 @@ class Simulation:
         else:
             g_ee = None
         if commit:
-            V = out.kinetic_storage + out.control_storage + self.controller.estimation_storage(g_ee)
+            V = storage(self.controller.gains, out, g_ee)
         else:
             V = float("nan")
         if not static:
-            supply += self.controller.estimation_supply(g_ee, V_wo)
+            supply += estimation_supply(self.controller.gains, g_ee, V_wo)
         return ddq, out, V, supply, g_co, g_ee, tau_d
 
     def _measure(self, camera_pose: pin.SE3):

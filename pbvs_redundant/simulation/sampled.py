@@ -45,6 +45,7 @@ import pinocchio as pin
 
 from ..camera import PinholeCamera
 from ..control.estimator import ImageEstimator
+from ..control.visual_feedback import disturbance_supply, estimation_supply, storage
 
 __all__ = ["MIN_FEATURES", "Image", "SampledCamera"]
 
@@ -346,15 +347,15 @@ def run_sampled(sim, progress=False):
             measurement = controller.estimator.measure(cam.predicted_pose(g_wc, g))
             out = controller.compute(state, measurement, g, commit=True)
             g_ee = g.actInv(g_co)
-            V = out.kinetic_storage + out.control_storage + controller.estimation_storage(g_ee)
+            V = storage(controller.gains, out, g_ee)
             if V0 is None:
                 V0 = V
             supply = 0.0
             if disturbance is not None:
-                supply += float(out.joint_velocity_error @ np.asarray(disturbance(t), float))
+                supply += disturbance_supply(out, np.asarray(disturbance(t), float))
             if not static:
                 V_wo = sim.motion.body_velocity(t, sim.world_object_pose)
-                supply += controller.estimation_supply(g_ee, V_wo)
+                supply += estimation_supply(controller.gains, g_ee, V_wo)
             rec.track(t, q, dq, out, V, V - V0 + dissipated - supplied, g_co, g, g_wc)
             stop = sim._stop(t, dq, V, V0, supplied_abs, out)
             if k % sim.record_every == 0 or k == steps or stop is not None:
