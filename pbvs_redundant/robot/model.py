@@ -6,18 +6,18 @@ controller needs for one (q, dq) and returns a ``RobotState`` that everything el
 
 from __future__ import annotations
 
-import hashlib
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import ModelError, StateError
+from ..exceptions import ModelError, StateError
+from .checks import check_joints, check_mimic_joints, lock_joints, locked_joint_ids, unit_coordinates
+from .urdf import geometry_builder, parse_urdf, parse_urdf_file
 
-__all__ = ["AXIS_NAMES", "Robot", "RobotState", "file_digest"]
+__all__ = ["AXIS_NAMES", "Robot", "RobotState"]
 
 #: Components of the camera's body twist, in the paper's order [v; w].
 AXIS_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
@@ -27,32 +27,6 @@ DROPPED_AXIS_TOLERANCE = 1e-9
 
 #: M(q) counts as singular when its smallest eigenvalue is below this times its largest.
 SINGULAR_INERTIA_RTOL = 1e-10
-
-#: Tolerance on a link's inertia eigenvalues [kg m^2] below zero (rounding in URDF numbers).
-INERTIA_TOLERANCE = 1e-12
-
-_BASE_JOINTS = {
-    "px": pin.JointModelPX,
-    "py": pin.JointModelPY,
-    "pz": pin.JointModelPZ,
-    "rx": pin.JointModelRX,
-    "ry": pin.JointModelRY,
-    "rz": pin.JointModelRZ,
-    "planar": pin.JointModelPlanar,
-    "free_flyer": pin.JointModelFreeFlyer,
-}
-
-
-def _base_joint_model(base_joint: str | None):
-    if base_joint is None:
-        return None
-    if base_joint not in _BASE_JOINTS:
-        raise ModelError(
-            f"base joint {base_joint!r} is not one of {sorted(_BASE_JOINTS)} "
-            "(px/py/pz: prismatic rail along x/y/z; rx/ry/rz: revolute base)"
-        )
-    return _BASE_JOINTS[base_joint]()
-
 
 @dataclass(frozen=True)
 class RobotState:
@@ -116,9 +90,9 @@ class Robot:
         self.name = name or model.name
         self.source = source
         full_model = model
-        locked_ids = _locked_joint_ids(full_model, locked_joints)
-        _check_mimic_joints(full_model, mimic_joints or {}, locked_joints)
-        model, q_ref = _lock_joints(full_model, locked_ids, locked_configuration)
+        locked_ids = locked_joint_ids(full_model, locked_joints)
+        check_mimic_joints(full_model, mimic_joints or {}, locked_joints)
+        model, q_ref = lock_joints(full_model, locked_ids, locked_configuration)
         self.model = model
         # Geometry is built, and reduced like the model, on the first read of visual_model.
         self._visual_model: pin.GeometryModel | None = None
@@ -133,7 +107,7 @@ class Robot:
                 raise ModelError(f"gravity must be 3 finite numbers [m/s^2], got {gravity}")
             self.model.gravity.linear = gravity
         self.locked_joints = tuple(locked_joints)
-        _check_joints(model, self.name)
+        check_joints(model, self.name)
         if not model.existFrame(camera_frame):
             names = [f.name for f in model.frames]
             raise ModelError(f'camera frame "{camera_frame}" is not a frame of the robot; frames: {names}')
@@ -179,7 +153,7 @@ class Robot:
         self._crba_symmetric = _crba_fills_both_triangles(model)
         #: (joint name, slice of q) of each joint whose coordinates are a unit quaternion or
         #: a unit complex number (free flyer, spherical, planar, continuous joints).
-        self._unit_coordinates = _unit_coordinates(model)
+        self._unit_coordinates = unit_coordinates(model)
         self._check_dropped_axes()
 
     @property
@@ -225,10 +199,10 @@ class Robot:
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise ModelError(f"URDF file {path!r} does not exist")
-        parsed = _parse_urdf_file(path, base_joint)
+        parsed = parse_urdf_file(path, base_joint)
         dirs = list(package_dirs) + [os.path.dirname(os.path.abspath(path))]
         kwargs.setdefault("name", os.path.splitext(os.path.basename(path))[0])
-        visual = _geometry_builder(parsed.text, dirs) if load_visuals else None
+        visual = geometry_builder(parsed.text, dirs) if load_visuals else None
         return cls(
             parsed.model, camera_frame, visual_model=visual, source=path,
             mimic_joints=parsed.mimic_joints, **kwargs,
@@ -237,7 +211,7 @@ class Robot:
     @classmethod
     def from_urdf_string(cls, xml: str, camera_frame: str, *, base_joint: str | None = None, **kwargs) -> Robot:
         """Build an arm from URDF text (used for generated chains)."""
-        parsed = _parse_urdf(xml, base_joint, "URDF text")
+        parsed = parse_urdf(xml, base_joint, "URDF text")
         return cls(parsed.model, camera_frame, mimic_joints=parsed.mimic_joints, **kwargs)
 
     @classmethod
@@ -279,13 +253,13 @@ class Robot:
         if loader.srdf_filename:
             srdf = os.path.join(models_dir, loader.path, loader.srdf_subpath, loader.srdf_filename)
         free_flyer = base_joint is None and loader.free_flyer
-        parsed = _parse_urdf_file(
+        parsed = parse_urdf_file(
             path, "free_flyer" if free_flyer else base_joint, srdf, loader.has_rotor_parameters, free_flyer
         )
         # Meshes are package://example-robot-data/robots/... (the loader's package folder).
         dirs = [os.path.normpath(os.path.join(models_dir, "..", "..")), models_dir]
         return cls(
-            parsed.model, camera_frame, visual_model=_geometry_builder(parsed.text, dirs),
+            parsed.model, camera_frame, visual_model=geometry_builder(parsed.text, dirs),
             source=source, mimic_joints=parsed.mimic_joints, **kwargs,
         )
 
@@ -556,243 +530,3 @@ def _check_axes(task_axes) -> tuple[str, ...]:
     return tuple(a for a in AXIS_NAMES if a in axes)
 
 
-def _locked_joint_ids(model: pin.Model, locked_joints) -> list[int]:
-    """Joint ids of ``locked_joints``: each a joint of the model, named once, not all of them."""
-    ids: list[int] = []
-    for name in locked_joints:
-        if not model.existJointName(name):
-            raise ModelError(f'locked joint "{name}" is not a joint of the robot; joints: {list(model.names)[1:]}')
-        joint_id = model.getJointId(name)
-        if joint_id in ids:
-            raise ModelError(f'locked joints {list(locked_joints)} name "{name}" twice: name each joint once')
-        ids.append(joint_id)
-    if len(ids) == model.njoints - 1:
-        raise ModelError(
-            f"locked joints {list(locked_joints)} are every joint of the robot: no joint is left "
-            "to move; lock only some of them"
-        )
-    return ids
-
-
-def _lock_joints(model: pin.Model, ids: list[int], locked_configuration):
-    """(the model with joints ``ids`` locked at ``locked_configuration``, that configuration)."""
-    if not ids:
-        return model.copy(), None
-    locked_joints = [model.names[i] for i in ids]
-    q_ref = pin.neutral(model) if locked_configuration is None else np.asarray(locked_configuration, float)
-    if q_ref.shape != (model.nq,):
-        raise StateError(f"locked_configuration must have {model.nq} entries, got {q_ref.size}")
-    # Bodies locked to the world keep their mass on the universe (index 0): count it too.
-    mass_before = sum(model.inertias[i].mass for i in range(model.njoints))
-    reduced = pin.buildReducedModel(model, ids, q_ref)
-    mass_after = sum(reduced.inertias[i].mass for i in range(reduced.njoints))
-    if abs(mass_after - mass_before) > 1e-9 * max(1.0, mass_before):
-        raise ModelError(
-            f"locking {list(locked_joints)} changed the total mass from {mass_before} to {mass_after} kg"
-        )
-    reduced.gravity = model.gravity
-    return reduced, q_ref
-
-
-def _check_mimic_joints(model: pin.Model, mimic_joints: Mapping[str, str], locked_joints) -> None:
-    """Refuse a mimic joint (URDF ``<mimic>``, or Pinocchio's mimic joint) unless it and the
-    joint it follows are both locked: the dynamics here treat every joint as independent."""
-    locked = set(locked_joints)
-    pairs = dict(mimic_joints)
-    for j in range(1, model.njoints):
-        joint = model.joints[j]
-        if joint.shortname() == "JointModelMimic" and model.names[j] not in pairs:
-            followed = [
-                model.names[k] for k in range(1, model.njoints)
-                if model.joints[k].nq > 0 and model.joints[k].idx_q == joint.idx_q
-            ]
-            pairs[model.names[j]] = followed[0] if followed else "another joint"
-    for joint, primary in pairs.items():
-        if joint in locked and primary in locked:
-            continue
-        raise ModelError(
-            f'joint "{joint}" mimics "{primary}" (URDF <mimic>), which is not simulated: without '
-            f"the constraint it would move freely; lock both (locked_joints: [{primary}, {joint}]) "
-            "or remove the <mimic> element"
-        )
-
-
-def _check_joints(model: pin.Model, robot_name: str) -> None:
-    """Refuse joints whose limits are inverted, that move nothing, or that carry impossible
-    inertias (each message names the joint)."""
-    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
-    data = model.createData()
-    pin.computeJointJacobians(model, data, pin.neutral(model))
-    jacobian = np.asarray(data.J).reshape(6, model.nv)  # a (6, 1) matrix comes back flat
-    for j in range(1, model.njoints):
-        joint, name = model.joints[j], model.names[j]
-        iq, iv = joint.idx_q, joint.idx_v
-        bad = [k for k in range(joint.nq) if lower[iq + k] > upper[iq + k]]
-        if bad:
-            k = iq + bad[0]
-            raise ModelError(
-                f'joint "{name}" of {robot_name} has lower limit {lower[k]:g} > upper limit '
-                f"{upper[k]:g}: give lower <= upper in its <limit>"
-            )
-        motion = np.linalg.norm(jacobian[:, iv : iv + joint.nv], axis=0)
-        if joint.nv and not np.all(motion > 1e-9):
-            raise ModelError(
-                f'joint "{name}" of {robot_name} moves nothing (its motion axis is zero, e.g. '
-                '<axis xyz="0 0 0">): give it a unit axis'
-            )
-        inertia = model.inertias[j]
-        eigenvalues = np.linalg.eigvalsh(inertia.inertia)
-        if inertia.mass < 0.0 or eigenvalues[0] < -INERTIA_TOLERANCE * max(1.0, eigenvalues[-1]):
-            raise ModelError(
-                f'the bodies moved by joint "{name}" of {robot_name} have mass {inertia.mass:g} kg '
-                f"and rotational inertia eigenvalues {np.round(eigenvalues, 6).tolist()} kg m^2: "
-                "a mass must be >= 0 and an inertia positive semi-definite"
-            )
-
-
-def _unit_coordinates(model: pin.Model) -> list[tuple[str, slice]]:
-    out = []
-    for j in range(1, model.njoints):
-        joint = model.joints[j]
-        part = _UNIT_PARTS.get(joint.shortname())
-        if part is not None:
-            start, length = part
-            out.append((model.names[j], slice(joint.idx_q + start, joint.idx_q + start + length)))
-    return out
-
-
-#: Joints with a unit-norm part of q: (offset in the joint's q, length); a quaternion is
-#: (x, y, z, w), a unit complex number (cos, sin).
-_UNIT_PARTS = {
-    "JointModelFreeFlyer": (3, 4),
-    "JointModelSpherical": (0, 4),
-    "JointModelPlanar": (2, 2),
-    "JointModelRUBX": (0, 2),
-    "JointModelRUBY": (0, 2),
-    "JointModelRUBZ": (0, 2),
-    "JointModelRevoluteUnboundedUnaligned": (0, 2),
-}
-
-
-# ---------------------------------------------------------------------------- URDF parsing
-@dataclass(frozen=True)
-class _ParsedUrdf:
-    """One URDF, parsed: the model (shared by the process cache: a Robot copies it), the
-    text the model came from (for its geometry) and its mimic joints (joint -> followed)."""
-
-    model: pin.Model
-    text: str
-    mimic_joints: dict[str, str]
-
-
-#: Parsed URDFs by (content digest, root joint, SRDF digest): a batch worker or a sweep builds
-#: each distinct robot once.
-_PARSED: dict[tuple, _ParsedUrdf] = {}
-_PARSED_SIZE = 16
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """SHA-1 of a file's bytes: the key under which its parsed model is cached."""
-    with open(os.fspath(path), "rb") as fh:
-        return hashlib.sha1(fh.read()).hexdigest()
-
-
-def _parse_urdf_file(
-    path: str, base_joint: str | None, srdf: str | None = None, rotor_parameters: bool = False,
-    bounded_free_flyer: bool = False,
-) -> _ParsedUrdf:
-    """``_parse_urdf`` of a file, and what an example-robot-data loader adds: its SRDF's
-    parameters, and bounds [-1, 1] on a free-flyer root's position and quaternion."""
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-        text = raw.decode("utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelError(f"URDF file {path!r} cannot be read: {exc}") from exc
-    srdf_key = (file_digest(srdf), rotor_parameters) if srdf else None
-    key = (hashlib.sha1(raw).hexdigest(), base_joint, srdf_key, bounded_free_flyer)
-    parsed = _PARSED.get(key)
-    if parsed is None:
-        parsed = _parse_urdf(text, base_joint, f"URDF file {path!r}", cache=False)
-        model = parsed.model
-        if srdf:
-            _read_srdf(model, srdf, rotor_parameters)
-        if bounded_free_flyer:
-            lower, upper = model.lowerPositionLimit, model.upperPositionLimit
-            lower[:7], upper[:7] = -1.0, 1.0
-            model.lowerPositionLimit, model.upperPositionLimit = lower, upper
-        _remember(key, parsed)
-    return parsed
-
-
-def _parse_urdf(text: str, base_joint: str | None, where: str, cache: bool = True) -> _ParsedUrdf:
-    key = (hashlib.sha1(text.encode("utf-8")).hexdigest(), base_joint, None, False)
-    if cache and key in _PARSED:
-        return _PARSED[key]
-    root = _base_joint_model(base_joint)
-    try:
-        model = pin.buildModelFromXML(text, root) if root else pin.buildModelFromXML(text)
-        tree = ET.fromstring(text.encode("utf-8"))
-    except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on bad XML
-        raise ModelError(f"{where} does not parse: {exc}") from exc
-    parsed = _ParsedUrdf(model, text, _check_urdf_elements(tree, where))
-    if cache:
-        _remember(key, parsed)
-    return parsed
-
-
-def _remember(key: tuple, parsed: _ParsedUrdf) -> None:
-    if len(_PARSED) >= _PARSED_SIZE:
-        _PARSED.pop(next(iter(_PARSED)))
-    _PARSED[key] = parsed
-
-
-def _read_srdf(model: pin.Model, srdf: str, rotor_parameters: bool) -> None:
-    """What example-robot-data's loaders take from the SRDF into the model."""
-    if rotor_parameters:
-        pin.loadRotorParameters(model, srdf, False)
-    model.armature = np.multiply(model.rotorInertia.flat, np.square(model.rotorGearRatio.flat))
-    pin.loadReferenceConfigurations(model, srdf, False)
-
-
-def _check_urdf_elements(tree: ET.Element, where: str) -> dict[str, str]:
-    """Refuse links with a negative mass or an inertia that is not positive semi-definite;
-    return the mimic joints (joint -> the joint it follows)."""
-    for link in tree.iter("link"):
-        inertial = link.find("inertial")
-        if inertial is None:
-            continue
-        name = link.get("name")
-        mass = inertial.find("mass")
-        if mass is not None and float(mass.get("value", 0.0)) < 0.0:
-            raise ModelError(
-                f'link "{name}" of {where} has mass {float(mass.get("value")):g} kg: a mass must be >= 0'
-            )
-        tensor = inertial.find("inertia")
-        if tensor is not None:
-            i = {k: float(tensor.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-            matrix = np.array(
-                [[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]], [i["ixz"], i["iyz"], i["izz"]]]
-            )
-            eigenvalues = np.linalg.eigvalsh(matrix)
-            if eigenvalues[0] < -INERTIA_TOLERANCE * max(1.0, eigenvalues[-1]):
-                raise ModelError(
-                    f'link "{name}" of {where} has an inertia tensor with eigenvalues '
-                    f"{np.round(eigenvalues, 9).tolist()} kg m^2: an inertia must be positive "
-                    "semi-definite (every eigenvalue >= 0)"
-                )
-    mimic = {}
-    for joint in tree.iter("joint"):
-        element = joint.find("mimic")
-        if element is not None:
-            mimic[joint.get("name")] = element.get("joint")
-    return mimic
-
-
-def _geometry_builder(text: str, package_dirs: Sequence[str]) -> Callable[[pin.Model], pin.GeometryModel]:
-    """The visual GeometryModel of this URDF text for a model of it, built when called."""
-
-    def build(model: pin.Model) -> pin.GeometryModel:
-        return pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL, package_dirs=list(package_dirs))
-
-    return build
