@@ -3,15 +3,27 @@
 from __future__ import annotations
 
 import glob
+import json
+import math
 import os
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+import yaml
 
 from pbvs_redundant import Result
-from pbvs_redundant.experiments.folders import OutputError, OutputExistsError, atomic_directory, check_output
+from pbvs_redundant.experiments.folders import (
+    SETTLING_TIME,
+    OutputError,
+    OutputExistsError,
+    atomic_directory,
+    check_output,
+    tracking_metrics,
+    write_run,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIM1 = os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml")
@@ -126,3 +138,69 @@ def test_help_says_which_out_is_a_parent_and_which_the_folder_itself():
     run, reproduce, batch = (cli(command, "--help").stdout for command in ("run", "reproduce", "batch"))
     assert "PARENT folder" in run and "DIR/<name>" in run
     assert "ITSELF" in " ".join(reproduce.split()) and "ITSELF" in " ".join(batch.split())
+
+
+# ------------------------------------------------------------------ tracking_metrics, write_run
+def _tracking_result(motion, joint_limit_distance=(0.3, 0.2, 0.1, 0.2, 0.3), **metadata):
+    """Samples at t = 0, 0.5, ..., 2.0 s with |e_c| = 5, 4, 3, 2, 1 and known torques."""
+    t = np.linspace(0.0, 2.0, 5)
+    e_c = np.zeros((5, 6))
+    e_c[:, 0], e_c[:, 1] = 0.6 * np.arange(5.0, 0.0, -1.0), 0.8 * np.arange(5.0, 0.0, -1.0)
+    arrays = {
+        "t": t,
+        "e_c": e_c,
+        "tau": np.array([[1.0, -2.0], [0.5, 4.0], [-3.0, 0.0], [0.0, 1.0], [0.0, 0.0]]),
+        "joint_limit_distance": np.array(joint_limit_distance),
+        "dq": np.zeros((5, 2)),
+        "xi_e": np.zeros((5, 2)),
+        "xnd_dot": np.zeros((5, 0)),
+        "xi_n": np.zeros((5, 0)),
+        "e_e": np.zeros((5, 6)),
+        "e_e_true": np.zeros((5, 6)),
+        **{key: np.ones(5) for key in ("V", "dissipated", "supplied", "manipulability", "condition_number")},
+    }
+    return Result(arrays, {"config": {"target": {"motion": motion}}, **metadata})
+
+
+def test_tracking_metrics_window_ends_when_a_time_scaled_target_stops():
+    """A line of duration 3 s played twice as fast stops at 1.5 s: the window is [1, 1.5],
+    samples t = 1.0 and 1.5 with |e_c| = 3 and 2."""
+    out = tracking_metrics(_tracking_result({"type": "line", "duration": 3.0, "time_scale": 2.0}))
+    assert out["tracking_window"] == [SETTLING_TIME, 1.5] and out["max_control_error_while_moving"] == 3.0
+    assert out["joint_limits_violated"] is False and out["max_joint_torques"] == [3.0, 4.0]
+
+
+def test_tracking_metrics_of_a_target_that_never_stops_and_of_a_static_one():
+    moving = tracking_metrics(_tracking_result({"type": "circle", "duration": None}), settling_time=1.5)
+    assert moving == tracking_metrics(_tracking_result({"type": "circle"}), settling_time=1.5)
+    assert moving["tracking_window"] == [1.5, 2.0] and moving["max_control_error_while_moving"] == 2.0
+    static = tracking_metrics(_tracking_result({"type": "static"}))
+    assert "tracking_window" not in static and "max_control_error_while_moving" not in static
+    violated = tracking_metrics(_tracking_result({"type": "static"}, joint_limit_distance=[0.1, -1e-4, 0.1, 0.1, 0.1]))
+    assert violated["joint_limits_violated"] is True
+
+
+def test_write_run_writes_json_safe_metrics_and_the_result(tmp_path):
+    result = _tracking_result(
+        {"type": "line", "duration": 1.0},
+        name="hand",
+        extrema={
+            "evaluations": 5,
+            "time": 2.0,
+            "max_control_error": 5.0,
+            "max_condition_number": "inf",
+            "min_manipulability": None,
+            "max_joint_torques": [3.0, 4.0],
+        },
+    )
+    folder = tmp_path / "run"
+    written = write_run(result, str(folder), figures=False)
+    on_disk = json.loads((folder / "metrics.json").read_text())
+    assert on_disk == written and on_disk["name"] == "hand"
+    assert on_disk["max_condition_number"] == "inf" and on_disk["min_manipulability"] is None  # no NaN in JSON
+    assert on_disk["max_control_error_after_1s"] == 3.0  # the samples after the target stopped: t = 1.0 s on
+    assert on_disk["tracking_window"] == [1.0, 1.0] and on_disk["max_joint_torques"] == [3.0, 4.0]
+    resolved = yaml.safe_load((folder / "config.resolved.yaml").read_text())
+    assert resolved == {"target": {"motion": {"type": "line", "duration": 1.0}}}
+    assert sorted(os.listdir(folder)) == ["config.resolved.yaml", "metrics.json", "result.json", "result.npz"]
+    assert math.isclose(Result.load(folder)["e_c"][0, 1], 4.0)
