@@ -5,8 +5,8 @@ Plain helpers and constants (``random_state``, ``build_run``, ``SQUARE``, ...) a
 
 from __future__ import annotations
 
+import helpers
 import pytest
-from helpers import PANDA_FINGERS, PLANAR_URDF
 
 import pbvs_redundant as pb
 from pbvs_redundant.chains import planar_chain_urdf, spatial_chain_urdf
@@ -14,12 +14,12 @@ from pbvs_redundant.chains import planar_chain_urdf, spatial_chain_urdf
 
 @pytest.fixture(scope="session")
 def planar():
-    return pb.Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"])
+    return pb.Robot.from_urdf(helpers.PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"])
 
 
 @pytest.fixture(scope="session")
 def panda():
-    return pb.Robot.from_example_robot_data("panda", "panda_hand_tcp", locked_joints=PANDA_FINGERS)
+    return pb.Robot.from_example_robot_data("panda", "panda_hand_tcp", locked_joints=helpers.PANDA_FINGERS)
 
 
 @pytest.fixture(scope="session")
