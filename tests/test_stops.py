@@ -48,7 +48,14 @@ def _prefix():
         (
             FloatingPointError("overflow in matmul"),
             "diverged",
-            "diverged at t = 0.1235 s: linear algebra failed (overflow in matmul); reduce simulation.dt",
+            "diverged at t = 0.1235 s: the state became non-finite (overflow in matmul); reduce simulation.dt",
+            "new",
+        ),
+        (
+            pb.NonFiniteError("q has non-finite entries: [nan]"),
+            "diverged",
+            "diverged at t = 0.1235 s: the state became non-finite (q has non-finite entries: [nan]); "
+            "reduce simulation.dt",
             "new",
         ),
     ],

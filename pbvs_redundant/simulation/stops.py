@@ -39,7 +39,10 @@ def stop_status(
         return "diverged", str(exc), exc
     if isinstance(exc, KeyboardInterrupt):
         return "interrupted", f"interrupted at t = {t:.4f} s", None
-    message = divergence_message(t, f"linear algebra failed ({exc})")
+    if isinstance(exc, FloatingPointError):  # NonFiniteError included: NaN or inf met by the law
+        message = divergence_message(t, f"the state became non-finite ({exc})")
+    else:
+        message = divergence_message(t, f"linear algebra failed ({exc})")
     return "diverged", message, DivergenceError(message)
 
 
