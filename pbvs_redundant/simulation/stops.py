@@ -51,6 +51,8 @@ def finish(result: Result, status: str, message: str, cause: BaseException | Non
 
     An interrupted run raises KeyboardInterrupt (callers and process pools rely on it) with
     the prefix as its ``result`` attribute, so a caller can keep it marked "interrupted".
+    ``target_lost`` raises FeatureLossError, ``singular`` SingularityError, and any other
+    status (``diverged``) DivergenceError.
     """
     if status == "complete":
         return result
