@@ -11,14 +11,15 @@ from ..robot import Robot, RobotState
 from ..tasks import SecondaryObjective
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
-from .null_space import NULL_SPACE_METHODS
+from .null_space import NULL_SPACE_METHODS, solve_spd
 from .output import ControlOutput
 from .visual_feedback import control_storage, estimation_storage, estimation_supply, visual_feedback
 
 __all__ = ["ControlOutput", "PassivityController"]
 
-#: How grad H enters xnd_dot: through the orthonormal basis Z, or through J_n as printed in (18).
-SECONDARY_DIRECTIONS = ("projected", "paper")
+#: How grad H enters xnd_dot: through the orthonormal basis Z, through J_n as printed in (18),
+#: or through (Z M Z^T)^-1 Z (docs/null_space_directions.md).
+SECONDARY_DIRECTIONS = ("projected", "paper", "inertia")
 
 #: Default ceiling on cond(J_b); past it J_e^-1 would turn small errors into huge torques.
 DEFAULT_CONDITION_LIMIT = 1e6
@@ -133,6 +134,18 @@ def step_by_update(controller, q, dq, measurement, object_pose_estimate: pin.SE3
     return controller.compute(state, measurement, object_pose_estimate, commit)
 
 
+def _inertia_direction(Z: np.ndarray, Z_dot: np.ndarray, M: np.ndarray, C: np.ndarray):
+    """D = (Z M Z^T)^-1 Z (r, n) and its rate D_dot = A^-1 (Z_dot - A_dot D), A = Z M Z^T,
+    A_dot = Z_dot M Z^T + Z M_dot Z^T + Z M Z_dot^T with M_dot = C + C^T."""
+    ZM = Z @ M
+    A = ZM @ Z.T
+    A_dot = Z_dot @ ZM.T
+    A_dot += A_dot.T
+    A_dot += Z @ (C + C.T) @ Z.T
+    D = solve_spd(A, Z)
+    return D, solve_spd(A, Z_dot - A_dot @ D)
+
+
 class PassivityController:
     """u = -K N chi of (31) with the torque of (23), for any arm the ``Robot`` describes.
 
@@ -144,12 +157,19 @@ class PassivityController:
         null_space: ``"dynamic"`` (decoupled, the paper's choice) or ``"svd"``.
         objective: Secondary objective H(q), or None.
         secondary_gain: K_2nd of (18).
-        secondary_direction: How the gradient h enters the null-space velocity.
-            ``"projected"`` (default): xnd_dot = K_2nd Z h with the orthonormal basis Z, so the
-            null-space motion Z^T Z h always climbs H (dH/dt = K_2nd |Z h|^2 >= 0). With the
-            ``svd`` null space this is exactly (18). ``"paper"``: xnd_dot = K_2nd J_n h literally;
-            with the ``dynamic`` J_n = (Z M Z^T)^-1 Z M the joint motion is the inertia-weighted
-            projection of h, which need not climb H (on the paper's Sim. I start it descends).
+        secondary_direction: How the gradient h enters the null-space velocity; the joint
+            motion it asks for is Z^T xnd_dot with either null space (J_e^-1 = [J^#, Z^T]), so
+            the null-space contribution to dH/dt is h^T Z^T xnd_dot. Only that contribution
+            has a sign: the whole dH/dt = h^T dq also has h^T J^# u_d and h^T (dq - qd_dot).
+            ``"projected"`` (default): xnd_dot = K_2nd Z h with the orthonormal basis Z, a
+            contribution K_2nd |Z h|^2 >= 0. With the ``svd`` null space this is exactly (18).
+            ``"paper"``: xnd_dot = K_2nd J_n h literally; with the ``dynamic`` J_n =
+            (Z M Z^T)^-1 Z M the contribution K_2nd (Z h)^T (Z M Z^T)^-1 Z M h has no sign
+            (on the paper's Sim. I start it is negative). ``"inertia"``: xnd_dot =
+            K_2nd (Z M Z^T)^-1 Z h, the contribution K_2nd (Z h)^T (Z M Z^T)^-1 (Z h) >= 0:
+            the null-space force Z h of the torque h through the null-space inertia
+            Z M Z^T that the ``dynamic`` J_n decouples. Its compiled twin does not exist yet:
+            with it the numpy code takes every step. See docs/null_space_directions.md.
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
     """
 
@@ -255,6 +275,8 @@ class PassivityController:
         # What a kernel call needs: (step, plan_f, plan_i, output size, layout, basis slice and
         # shape); step() uses it when the kernel can take the whole step (no Python objective).
         kernel = _kernel() if self.use_kernel else None
+        if self._active and self.secondary_direction == "inertia":
+            kernel = None  # no compiled twin of this direction yet: the numpy code takes every step
         self._fast = self._kernel_call = None
         if kernel is not None:
             lay = ControlOutput.layout(n, robot.m)
@@ -368,10 +390,13 @@ class PassivityController:
         xed_dot[:m] = G @ e_c_dot
         if objective is not None and self.secondary_gain != 0.0 and r > 0:
             objective_value, h, h_dot = objective.evaluate(state)
-            if self.secondary_direction == "projected":
+            direction = self.secondary_direction
+            if direction == "projected":
                 D, D_dot = ext.basis, ext.basis_rate
-            else:
+            elif direction == "paper":
                 D, D_dot = J_e[m:], ext.jacobian_rate[m:]
+            else:
+                D, D_dot = _inertia_direction(ext.basis, ext.basis_rate, M, state.C)
             k2 = self.secondary_gain
             xed[m:] = k2 * (D @ h)
             xed_dot[m:] = k2 * (D_dot @ h + D @ h_dot)
@@ -437,6 +462,8 @@ class PassivityController:
         M, M_inv, C = state.M, state.M_inv, state.C
         if self._plan is None:
             self._prepare()
+        if self._kernel_call is None:  # _prepare declined the kernel for these settings
+            return None
         out = self._run_kernel(
             self._kernel_call, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
             np.asfortranarray(C), state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
