@@ -52,13 +52,20 @@ controller:
   W_c: 0.1                          # 0.1 I_6, paper
   W_e: 1.0                          # I_6, paper
 secondary:
-  type: posture                     # grad H = q_ref - q, paper
+  # The paper writes "grad H = K_2nd (q_ref - q)" and then xnd_dot = K_2nd J_n h of (18);
+  # read literally K_2nd would enter twice (4 J_n (q_ref - q) here). Read here: h = grad H
+  # = q_ref - q (H = -|q - q_ref|^2 / 2) and K_2nd once, in (18): xnd_dot = 2 J_n (q_ref - q).
+  # The reading with K_2nd twice is `gain: 4.0`.
+  type: posture                     # grad H = q_ref - q
   gain: 2.0                         # K_2nd, paper (run also with 0)
   q_ref: [1.39, -1.57, -0.87, 0.0]  # [rad], paper
   # xnd_dot = K_2nd J_n h literally as (18), with the dynamic J_n. The package default
   # `projected` (K_2nd Z h, which climbs H locally) keeps this arm on its start branch:
   # there H is at a local maximum along the self-motion, the arm never folds elbow-up
   # and joint 3 still reaches x ~ 1.92 m, through the wall. The paper's form reaches q_ref.
+  # `inertia` (K_2nd (Z M Z^T)^-1 Z h) is, with r = 1, `projected` slowed by 1/(Z M Z^T):
+  # the same branch, through the wall (measured: min wall clearance -0.14 m against +0.09 m
+  # with `paper`). docs/null_space_directions.md compares the three.
   direction: paper
 obstacles:
   # Chosen: a vertical wall at x = 1.8 m, free side x < 1.8 m, parallel to the target's

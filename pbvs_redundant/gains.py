@@ -49,7 +49,12 @@ class Gains:
 
     @classmethod
     def create(cls, n: int, K_xi=20.0, K_c=100.0, K_e=50.0, W_c=0.1, W_e=1.0, inertia_shaped=False) -> Gains:
-        """Gains from scalars or diagonals, validated (the paper's values are the defaults)."""
+        """Gains from scalars or diagonals, validated.
+
+        The defaults are the paper's K_xi = 20 I, K_e = 50 I, W_c = 0.1 I, W_e = I, but not its
+        K_c = diag(2, 2, 1, 1, 1, 2) x 10^2: the default K_c = 100 I is uniform over the six
+        axes (the shipped paper_*.yaml configs set the paper's K_c).
+        """
         if inertia_shaped and np.asarray(K_xi).size != 1:
             raise GainError("K_xi: inertia-shaped damping K_xi = k M_e takes one scalar k")
         return cls(
