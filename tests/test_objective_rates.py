@@ -54,9 +54,9 @@ def _gradient_by_difference(robot, H, q, eps=1e-6):
 
 def _rate_by_difference(robot, gradient_at, q, dq, eps=1e-6):
     """d/dt h(q (+) t dq) at t = 0."""
-    return (gradient_at(pin.integrate(robot.model, q, eps * dq)) - gradient_at(pin.integrate(robot.model, q, -eps * dq))) / (
-        2 * eps
-    )
+    return (
+        gradient_at(pin.integrate(robot.model, q, eps * dq)) - gradient_at(pin.integrate(robot.model, q, -eps * dq))
+    ) / (2 * eps)
 
 
 def _close(a, b, rel):
@@ -73,7 +73,9 @@ def test_posture_gradient_and_rate_on_the_manifold(robot_name, request):
         obj = pb.PostureObjective(robot, reference)
         H, h, h_dot = obj.evaluate(robot.update(q, dq))
         assert H == pytest.approx(-0.5 * np.sum(pin.difference(robot.model, q, reference) ** 2), rel=1e-14)
-        fd = _gradient_by_difference(robot, lambda x: -0.5 * np.sum(pin.difference(robot.model, x, reference) ** 2), q)
+        fd = _gradient_by_difference(
+            robot, lambda x, ref=reference: -0.5 * np.sum(pin.difference(robot.model, x, ref) ** 2), q
+        )
         assert _close(h, fd, 1e-7)
         assert _close(h_dot, _rate_by_difference(robot, obj.gradient_at, q, dq), 1e-7)
         assert np.array_equal(obj.gradient_rate(robot.update(q, dq), h), h_dot)
@@ -206,7 +208,8 @@ def test_compiled_step_leaves_the_inertia_direction_to_the_numpy_code(robot_name
 
 def test_inertia_direction_from_a_yaml_config():
     result = pb.simulate(
-        os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml"), ["secondary.direction=inertia", "simulation.duration=0.05"]
+        os.path.join(ROOT, "configs", "paper_sim1_obstacle.yaml"),
+        ["secondary.direction=inertia", "simulation.duration=0.05"],
     )
     assert result.status == "complete"
     assert result.metadata["config"]["secondary"]["direction"] == "inertia"
