@@ -14,10 +14,15 @@ __all__ = [
     "CallableMotion",
     "CircleMotion",
     "LineMotion",
+    "MOTION_TYPES",
     "Motion",
     "StaticMotion",
     "check_feature_points",
 ]
+
+
+#: The motions a config names (``target.motion.type``): StaticMotion, LineMotion, CircleMotion.
+MOTION_TYPES = ("static", "line", "circle")
 
 
 def check_feature_points(points) -> np.ndarray:

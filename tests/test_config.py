@@ -217,7 +217,7 @@ BAD = [
     ("controller.K_e", -50, "controller.K_e: expected a positive number"),
     ("controller.W_c", [0.1, float("nan")], "controller.W_c[1]: expected a finite number, got NaN"),
     ("controller.W_e", [1, 1, 1], "controller.W_e: expected 2 numbers, got 3"),
-    ("controller.K_x", 1, "controller.K_x: unknown key; valid keys here: nullspace, K_xi"),
+    ("controller.K_x", 1, "controller.K_x: unknown key; valid keys here: type, nullspace, K_xi"),
     ("controller.nullspace", "qr", "controller.nullspace: 'qr' is not one of dynamic, svd"),
     (
         "controller.condition_limit",

@@ -139,7 +139,9 @@ class RunSpec:
         label: Readable name made from the values, e.g. ``K_xi=10_gain=2_seed=1``.
         digest: Short hash of the resolved config (``name``, ``description`` excluded) and
             of the files it points to (``config_digest``).
-        config: The validated config; its ``name`` is the folder name.
+        config: The validated config as plain data (``ExperimentConfig.to_dict()``, what
+            ``config.resolved.yaml`` holds: it pickles and dumps as it is); its ``name``
+            is the folder name.
         blocks: The sweep blocks the run belongs to (a list of blocks under ``sweep``).
     """
 
@@ -148,7 +150,7 @@ class RunSpec:
     seed: int | None
     label: str
     digest: str
-    config: ExperimentConfig
+    config: dict
     blocks: tuple[int, ...] = (0,)
 
     @property
@@ -357,13 +359,15 @@ def _label(values: Mapping[str, Any], seed: int | None, shorts: Mapping[str, str
     return text[:_LABEL_LENGTH]
 
 
-def config_digest(config: Mapping) -> str:
+def config_digest(config: ExperimentConfig | Mapping) -> str:
     """Short hash of a resolved config and of the files it points to [hex].
 
     Covers the config (``name`` and ``description`` left out) and the bytes of every file
     it references (``config.referenced_files``: the URDF), so that editing a link mass
     in the URDF makes the run a new one on resume.
     """
+    if isinstance(config, ExperimentConfig):
+        config = config.to_dict()
     body = {k: v for k, v in config.items() if k not in ("name", "description")}
     files = {}
     for key, path in referenced_files(config).items():
@@ -637,13 +641,13 @@ def _make_run(index, base_raw, config_dir, fixed, chosen, origin, seed, random_i
         return _fail(f"run {index} ({label})", str(exc))
 
     try:
-        config = validate_config(raw, config_dir)
+        config = validate_config(raw, config_dir).to_dict()
         if random_items:
             for key, (kind, scale) in random_items.items():
                 where = f"random.{key}"
                 value = _get_path(config, key, where)
                 _set_path(config, key, _perturb(value, kind, scale, seed, key, where), where)
-            config = validate_config(config, config_dir)
+            config = validate_config(config, config_dir).to_dict()
     except ConfigError as exc:
         if str(exc).startswith(("random.", "set.", "sweep.")):
             raise
@@ -672,7 +676,7 @@ class RunOutcome:
     files: dict[str, bytes] | None
 
 
-def execute_run(config: ExperimentConfig, figures: bool = True) -> RunOutcome:
+def execute_run(config: ExperimentConfig | Mapping, figures: bool = True) -> RunOutcome:
     """Build, run and write one experiment in a temporary folder; return its files.
 
     The folder is what ``pbvs-redundant run`` writes (``output.write_run``). Runs that
@@ -721,7 +725,7 @@ def _write_folder(final: str, files: Mapping[str, bytes]) -> None:
 
 
 # ---------------------------------------------------------------------------- executors
-Runner = Callable[[ExperimentConfig, bool], RunOutcome]
+Runner = Callable[[Mapping, bool], RunOutcome]
 Done = Callable[[RunSpec, RunOutcome], None]
 
 

@@ -9,7 +9,7 @@ path of the section that caused them.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,9 +27,11 @@ from ..robot import Robot
 from ..se3 import error_vector, make_pose
 from ..simulation.continuous import Simulation
 from ..simulation.result import Result
-from ..target import CircleMotion, LineMotion, Motion, StaticMotion, check_feature_points
+from ..target import CircleMotion, LineMotion, StaticMotion, check_feature_points
+from ..target import Motion as TargetMotion
 from ..tasks import JointLimitObjective, ManipulabilityObjective, PostureObjective, SecondaryObjective
 from .config import ExperimentConfig, as_config, build_robot, wrap_errors
+from .schema import Motion, Pose, validate_part
 
 __all__ = ["Experiment", "build_experiment", "build_robot", "pose", "simulate"]
 
@@ -55,7 +57,7 @@ class Experiment:
     gains: Gains
     objective: SecondaryObjective | None
     controller: PassivityController | KinematicController
-    motion: Motion
+    motion: TargetMotion
     obstacles: list[Wall]
     disturbance: Callable[[float], np.ndarray] | None
     simulation: Simulation
@@ -76,37 +78,41 @@ class Experiment:
 
 
 def _annotate(result: Result, config: ExperimentConfig) -> Result:
-    result.metadata["name"] = config["name"]
-    result.metadata["config"] = config
+    result.metadata["name"] = config.name
+    result.metadata["config"] = config.to_dict()
     return result
 
 
-def pose(spec: dict) -> pin.SE3:
+def pose(spec: Pose | Mapping) -> pin.SE3:
     """The SE3 of a config pose ``{position, rpy}`` (rpy as ``pinocchio.rpy.rpyToMatrix``)."""
-    return make_pose(spec["position"], spec.get("rpy", (0.0, 0.0, 0.0)))
+    if isinstance(spec, Mapping):
+        spec = validate_part(Pose, spec, "pose")
+    return make_pose(spec.position, spec.rpy)
 
 
-def build_motion(spec: dict) -> Motion:
-    """The target motion of ``target.motion``.
+def build_motion(spec) -> TargetMotion:
+    """The target motion of ``target.motion`` (a validated section or its mapping).
 
     ``time_scale`` s plays the same path s times faster: velocities times s, the
     duration divided by s (g_wo(t) of the scaled motion is g_wo(s t) of the given one).
     """
-    s = float(spec.get("time_scale", 1.0))
-    duration = math.inf if spec.get("duration") is None else spec["duration"] / s
-    if spec["type"] == "line":
-        velocity = [s * v for v in spec["velocity"]]
-        return LineMotion(velocity, [s * w for w in spec["angular_velocity"]], duration)
-    if spec["type"] == "circle":
-        return CircleMotion(
-            spec["radius"],
-            s * spec["angular_rate"],
-            spec["axis"],
-            spec["start_direction"],
-            [s * w for w in spec["spin"]],
-            duration,
-        )
-    return StaticMotion()
+    if isinstance(spec, Mapping):
+        spec = validate_part(Motion, spec, "target.motion")
+    if spec.type == "static":
+        return StaticMotion()
+    s = spec.time_scale
+    duration = math.inf if spec.duration is None else spec.duration / s
+    if spec.type == "line":
+        velocity = [s * v for v in spec.velocity]
+        return LineMotion(velocity, [s * w for w in spec.angular_velocity], duration)
+    return CircleMotion(
+        spec.radius,
+        s * spec.angular_rate,
+        spec.axis,
+        spec.start_direction,
+        [s * w for w in spec.spin],
+        duration,
+    )
 
 
 def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
@@ -132,16 +138,16 @@ def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
     )
 
 
-def build_disturbance(spec: dict, n: int) -> Callable[[float], np.ndarray] | None:
+def build_disturbance(spec, n: int) -> Callable[[float], np.ndarray] | None:
     """tau_d(t) (n,) [N m] of ``disturbance``: constant or step on [start, end), or a sinusoid."""
-    if spec["type"] == "none":
+    if spec.type == "none":
         return None
-    amplitude = np.broadcast_to(np.asarray(spec["amplitude"], dtype=float), (n,)).copy()
-    start = spec["start"]
-    end = math.inf if spec.get("end") is None else spec["end"]
+    amplitude = np.broadcast_to(np.asarray(spec.amplitude, dtype=float), (n,)).copy()
+    start = spec.start
+    end = math.inf if spec.end is None else spec.end
     zero = np.zeros(n)
-    if spec["type"] == "sinusoid":
-        omega, phase = 2.0 * math.pi * spec["frequency"], spec["phase"]
+    if spec.type == "sinusoid":
+        omega, phase = 2.0 * math.pi * spec.frequency, spec.phase
 
         def sinusoid(t: float) -> np.ndarray:
             return amplitude * math.sin(omega * (t - start) + phase) if start <= t < end else zero
@@ -154,15 +160,15 @@ def build_disturbance(spec: dict, n: int) -> Callable[[float], np.ndarray] | Non
     return constant
 
 
-def build_objective(spec: dict, robot: Robot) -> SecondaryObjective | None:
+def build_objective(spec, robot: Robot) -> SecondaryObjective | None:
     """The secondary objective H(q) of ``secondary``."""
     with wrap_errors("secondary"):
-        if spec["type"] == "posture":
-            return PostureObjective(robot, spec["q_ref"])
-        if spec["type"] == "manipulability":
+        if spec.type == PostureObjective.name:
+            return PostureObjective(robot, spec.q_ref)
+        if spec.type == ManipulabilityObjective.name:
             return ManipulabilityObjective(robot)
-        if spec["type"] == "joint_limits":
-            return JointLimitObjective(robot, spec["margin"])
+        if spec.type == JointLimitObjective.name:
+            return JointLimitObjective(robot, spec.margin)
     return None
 
 
@@ -170,46 +176,47 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     """Validate ``config`` (a path, a mapping, or a loaded config) and build every object."""
     cfg = as_config(config, overrides)
     robot = build_robot(cfg)
-    cam = cfg["camera"]
+    cam = cfg.camera
     with wrap_errors("camera"):
-        camera = PinholeCamera(cam["focal_length"], cam["optical_axis"], cam["image_size"])
+        camera = PinholeCamera(cam.focal_length, cam.optical_axis, cam.image_size)
     with wrap_errors("target.points"):
-        points = check_feature_points(cfg["target"]["points"])
-    est = cfg["estimator"]
+        points = check_feature_points(cfg.target.points)
+    est = cfg.estimator
     with wrap_errors("estimator"):
-        if est["type"] == "image":
-            estimator = ImageEstimator(camera, points, iterations=est["iterations"])
+        if est.type == "image":
+            estimator = ImageEstimator(camera, points, iterations=est.iterations)
         else:
             estimator = ExactEstimator(camera, points)
-    ctrl = cfg["controller"]
+    ctrl = cfg.controller
     with wrap_errors("controller"):
         gains = Gains.create(
             robot.n,
-            K_xi=ctrl["K_xi"],
-            K_c=ctrl["K_c"],
-            K_e=ctrl["K_e"],
-            W_c=ctrl["W_c"],
-            W_e=ctrl["W_e"],
-            inertia_shaped=ctrl["inertia_shaped_damping"],
+            K_xi=ctrl.K_xi,
+            K_c=ctrl.K_c,
+            K_e=ctrl.K_e,
+            W_c=ctrl.W_c,
+            W_e=ctrl.W_e,
+            inertia_shaped=ctrl.inertia_shaped_damping,
         )
-    objective = build_objective(cfg["secondary"], robot)
-    reference = pose(cfg["reference"])
+    secondary = cfg.secondary
+    objective = build_objective(secondary, robot)
+    reference = pose(cfg.reference)
     with wrap_errors("robot.q0"):
-        q0 = robot.check_configuration(cfg["robot"]["q0"], "q0")
+        q0 = robot.check_configuration(cfg.robot.q0, "q0")
     with wrap_errors("robot"):
         robot.check_inertia_matrix(q0, "q0")
-    if ctrl.get("type", "passivity") == "kinematic_pbvs":
+    if ctrl.type == "kinematic_pbvs":
         with wrap_errors("controller.K_d"):
             controller = KinematicController(
                 robot,
                 gains,
                 reference,
                 estimator,
-                ctrl["K_d"],
+                ctrl.K_d,
                 q0,
                 objective,
-                cfg["secondary"]["gain"],
-                ctrl["condition_limit"],
+                secondary.gain,
+                ctrl.condition_limit,
             )
     else:
         with wrap_errors("secondary.gain"):
@@ -218,22 +225,22 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
                 gains,
                 reference,
                 estimator,
-                ctrl["nullspace"],
+                ctrl.nullspace,
                 objective,
-                cfg["secondary"]["gain"],
-                ctrl["condition_limit"],
-                secondary_direction=cfg["secondary"].get("direction", "projected"),
+                secondary.gain,
+                ctrl.condition_limit,
+                secondary_direction=getattr(secondary, "direction", "projected"),
             )
     with wrap_errors("robot.q0"):
         # The controllers' own test of cond(J_b) against their limit, at the start posture.
         decompose(robot.frame_jacobian(q0)[robot.axes], None, controller.condition_limit)
     with wrap_errors("target.motion"):
-        motion = build_motion(cfg["target"]["motion"])
+        motion = build_motion(cfg.target.motion)
     with wrap_errors("obstacles"):
-        obstacles = [Wall(o["point"], o["normal"], o["name"], o["size"]) for o in cfg["obstacles"]]
-    disturbance = build_disturbance(cfg["disturbance"], robot.nv)
-    object_pose = pose(cfg["target"]["initial_pose"])
-    estimate_pose = pose(est["initial_pose"])
+        obstacles = [Wall(o.point, o.normal, o.name, o.size) for o in cfg.obstacles]
+    disturbance = build_disturbance(cfg.disturbance, robot.nv)
+    object_pose = pose(cfg.target.initial_pose)
+    estimate_pose = pose(est.initial_pose)
     d_inv = reference.inverse()
     for key, g, what in (
         ("target.initial_pose", object_pose, "the target at t = 0"),
@@ -242,8 +249,8 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
         with wrap_errors(key):
             camera.check_view(g, points, what)
             robot.check_task_plane(error_vector(d_inv * g), f"{what} (relative to the reference)")
-    sim_cfg = cfg["simulation"]
-    plant = build_plant(robot, cfg["robot"].get("plant_mass_scale", 1.0))
+    sim = cfg.simulation
+    plant = build_plant(robot, cfg.robot.plant_mass_scale)
     with wrap_errors("simulation"):
         simulation = Simulation(
             robot,
@@ -254,21 +261,21 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             object_pose,
             estimate_pose,
             motion,
-            duration=sim_cfg["duration"],
-            dt=sim_cfg["dt"],
-            dq0=cfg["robot"]["dq0"],
+            duration=sim.duration,
+            dt=sim.dt,
+            dq0=cfg.robot.dq0,
             disturbance=disturbance,
             obstacles=obstacles,
-            record_every=sim_cfg["record_every"],
+            record_every=sim.record_every,
             plant=plant,
-            mode=sim_cfg.get("mode", "continuous"),
-            control_period=sim_cfg.get("control_period"),
-            camera_rate=cam.get("rate"),
-            camera_latency=cam.get("latency", 0.0),
-            pixel_noise=cam.get("pixel_noise", 0.0),
-            seed=sim_cfg.get("seed", 0),
-            feature_loss_timeout=sim_cfg.get("feature_loss_timeout", 0.1),
-            latency_compensation=cam.get("latency_compensation", False),
+            mode=sim.mode,
+            control_period=sim.control_period,
+            camera_rate=cam.rate,
+            camera_latency=cam.latency,
+            pixel_noise=cam.pixel_noise,
+            seed=sim.seed,
+            feature_loss_timeout=sim.feature_loss_timeout,
+            latency_compensation=cam.latency_compensation,
         )
     return Experiment(
         cfg,

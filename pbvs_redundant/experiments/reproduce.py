@@ -26,7 +26,7 @@ import numpy as np
 from ..exceptions import ConfigError, SimulationError
 from ..simulation.result import Result
 from .build import build_robot, simulate
-from .config import load_config
+from .config import ExperimentConfig, load_config
 from .folders import atomic_directory, write_run
 
 __all__ = [
@@ -349,22 +349,21 @@ def _instants(stop: float, end: float) -> list[float]:
     return [*np.linspace(0.0, stop, 6).round(3).tolist(), end]
 
 
-def _describe_choices(config: dict) -> list[str]:
-    target, motion = config["target"], config["target"]["motion"]
-    est = config["estimator"]["initial_pose"]
-    ref = config["reference"]
+def _describe_choices(config: ExperimentConfig) -> list[str]:
+    target, motion = config.target, config.target.motion
+    est, ref = config.estimator.initial_pose, config.reference
     lines = [
-        f"feature points (object frame) [m]: {target['points']}",
-        f"focal length: {config['camera']['focal_length']:g} m, "
-        f"optical axis {config['camera']['optical_axis']}",
-        f"line velocity: {motion.get('velocity')} m/s (world frame), angular velocity "
-        f"{motion.get('angular_velocity')} rad/s, for {motion.get('duration')} s",
-        f"initial estimate g_bar_co(0): position {est['position']} m, rpy {est['rpy']} rad "
-        f"(target at {target['initial_pose']['position']} m, reference {ref['position']} m)",
-        f"null-space direction: `{config['secondary'].get('direction')}`",
+        f"feature points (object frame) [m]: {target.points}",
+        f"focal length: {config.camera.focal_length:g} m, "
+        f"optical axis {config.camera.optical_axis}",
+        f"line velocity: {getattr(motion, 'velocity', None)} m/s (world frame), angular velocity "
+        f"{getattr(motion, 'angular_velocity', None)} rad/s, for {getattr(motion, 'duration', None)} s",
+        f"initial estimate g_bar_co(0): position {est.position} m, rpy {est.rpy} rad "
+        f"(target at {target.initial_pose.position} m, reference {ref.position} m)",
+        f"null-space direction: `{getattr(config.secondary, 'direction', None)}`",
     ]
-    for wall in config["obstacles"]:
-        lines.append(f"wall `{wall['name']}`: point {wall['point']} m, normal {wall['normal']}")
+    for wall in config.obstacles:
+        lines.append(f"wall `{wall.name}`: point {wall.point} m, normal {wall.normal}")
     return lines
 
 
@@ -417,7 +416,7 @@ def _report(rep: Reproduction, configs, figure_paths, root: str, total: float) -
     lines += ["", "## Parameters the paper leaves open (chosen in the configs)", ""]
     seen = set()
     for _, cfg in configs:
-        key = cfg["name"]
+        key = cfg.name
         if key in seen:
             continue
         seen.add(key)
