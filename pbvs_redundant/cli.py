@@ -1,4 +1,4 @@
-"""The command line ``pbvs-redundant``: run, validate and reproduce experiments.
+"""The command line ``pbvs-redundant``: run, validate and reproduce experiments; print their schema.
 
 Exit codes: 0 success; 1 a run that stopped early (diverged, singular) or a reproduction
 whose outcomes do not all hold; 2 an input error (bad config, bad YAML, missing file,
@@ -133,7 +133,7 @@ def _cmd_run(args) -> int:
 
     try:
         config = load_config(args.config, args.overrides)
-        final = os.path.join(args.out, safe_name(config["name"]))
+        final = os.path.join(args.out, safe_name(config.name))
         check_output(final, args.force)
         experiment = build_experiment(config)
     except PbvsError as exc:
@@ -218,7 +218,7 @@ def _cmd_validate(args) -> int:
         raise InputError(str(exc)) from exc
     robot, sim = experiment.robot, experiment.simulation
     print(
-        f"{args.config}: valid ({experiment.config['name']}: {robot.name}, "
+        f"{args.config}: valid ({experiment.config.name}: {robot.name}, "
         f"n = {robot.n}, m = {robot.m}, "
         f"r = {robot.r}; {sim.steps} steps of {sim.dt:g} s)"
     )
@@ -517,6 +517,48 @@ def _cmd_view(args) -> int:
 
 
 COMMANDS.append(_add_view)
+
+
+# ---------------------------------------------------------------------------- schema
+def _add_schema(sub) -> None:
+    p = sub.add_parser(
+        "schema",
+        help="print the JSON Schema of experiment files (for editors)",
+        description="Print the JSON Schema of an experiment YAML file: every key, its type, "
+        "default and meaning, as docs/configuration.md lists them. An editor with a YAML "
+        "language server validates and completes a config that starts with the line "
+        "'# yaml-language-server: $schema=<path of this schema>'.",
+    )
+    p.add_argument("--out", metavar="FILE", help="write the schema to FILE instead of printing it")
+    _add_common(p)
+    p.set_defaults(handler=_cmd_schema)
+
+
+def _cmd_schema(args) -> int:
+    import json
+
+    from .experiments.schema import json_schema
+
+    text = json.dumps(json_schema(), indent=2) + "\n"
+    if args.out is None:
+        sys.stdout.write(text)
+        return EXIT_OK
+    folder = os.path.dirname(os.path.abspath(args.out))
+    if os.path.isdir(args.out) or not os.path.isdir(folder):
+        raise InputError(f"--out {args.out}: expected a file path in an existing folder")
+    partial = f"{args.out}.partial-{os.getpid()}"
+    try:
+        with open(partial, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(partial, args.out)
+    except OSError as exc:
+        if os.path.exists(partial):
+            os.remove(partial)
+        raise InputError(f"--out {args.out}: cannot be written ({exc.strerror or exc})") from exc
+    return EXIT_OK
+
+
+COMMANDS.append(_add_schema)
 
 
 def build_parser() -> argparse.ArgumentParser:

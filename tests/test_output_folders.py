@@ -42,13 +42,13 @@ def cli(*argv, cwd=None, timeout=300):
     )
 
 
-def test_no_arguments_lists_the_five_commands():
+def test_no_arguments_lists_the_commands():
     proc = cli()
     assert proc.returncode == 0, proc.stderr
     assert "the following arguments are required" not in proc.stdout + proc.stderr
     lines = proc.stdout.splitlines()
     listed = [line.split()[0] for line in lines if line.startswith("  ")]
-    assert listed == ["run", "validate", "reproduce", "batch", "view"]
+    assert listed == ["run", "validate", "reproduce", "batch", "view", "schema"]
     for line in lines:
         if line.startswith("  "):
             assert len(line.split()) > 2, line  # each command says what it does
