@@ -41,7 +41,6 @@ __all__ = [
 ]
 
 _NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
-_describe = describe
 
 
 def _join(path: str, key) -> str:
@@ -201,16 +200,16 @@ def check_overrides(overrides) -> list[str]:
     if isinstance(overrides, (str, bytes)):
         raise ConfigError(
             f"overrides: expected a list of key.path=value strings, got the text "
-            f"{_describe(overrides)}; pass a list, e.g. [{_describe(overrides)}]"
+            f"{describe(overrides)}; pass a list, e.g. [{describe(overrides)}]"
         )
     if isinstance(overrides, Mapping) or not isinstance(overrides, Iterable):
         raise ConfigError(
-            f"overrides: expected a list of key.path=value strings, got {_describe(overrides)}"
+            f"overrides: expected a list of key.path=value strings, got {describe(overrides)}"
         )
     out = list(overrides)
     for i, text in enumerate(out):
         if not isinstance(text, str):
-            raise ConfigError(f"overrides[{i}]: expected a key.path=value string, got {_describe(text)}")
+            raise ConfigError(f"overrides[{i}]: expected a key.path=value string, got {describe(text)}")
     return out
 
 
