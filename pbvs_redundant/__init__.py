@@ -5,6 +5,7 @@ controller -> simulation -> result; ``load_config`` / ``simulate`` run one exper
 described by a YAML file (``docs/configuration.md``).
 """
 
+from . import compiled  # noqa: F401 - offers the compiled step to control.adapter (optional: numba)
 from .camera import PinholeCamera
 from .control.estimator import ExactEstimator, ImageEstimator
 from .control.extended_space import ExtendedTaskSpace, extended_task_space

@@ -1,4 +1,4 @@
-"""The compiled closed loop (compiled_loop.py, loop_kernel.py) against the Python loop it replaces."""
+"""The compiled closed loop (simulation/compiled.py, compiled/loop.py) against the Python loop it replaces."""
 
 import numpy as np
 import pinocchio as pin
@@ -148,17 +148,17 @@ def test_where_the_compiled_loop_applies(planar, panda):
 def test_se3_exponential_and_inverse_jacobian():
     """exp against pin.exp6; dexp^-1 against d/ds log(exp(xi) exp(s x)) by central differences,
     and against pin.Jlog6 (whose small-angle branch is ~2e-10 off near |xi| = 1e-3)."""
-    from pbvs_redundant.compiled import loop as loop_kernel
+    from pbvs_redundant.compiled import se3
 
     rng = np.random.default_rng(3)
     for scale in (1e-9, 1e-5, 1e-3, 0.05, 0.3):
         xi = scale * rng.standard_normal(6)
         H = np.empty((4, 4))
-        loop_kernel._exp6(xi, H)
+        se3.exp6(xi, H)
         assert np.allclose(H, pin.exp6(xi).homogeneous, rtol=0, atol=1e-15)
         x = rng.standard_normal(6)
         out = np.empty(6)
-        loop_kernel._dexp_inv(xi, x, out)
+        se3.dexp_inv(xi, x, out)
         s = 1e-6
         E = pin.exp6(xi)
         fd = (pin.log6(E * pin.exp6(s * x)).vector - pin.log6(E * pin.exp6(-s * x)).vector) / (2 * s)

@@ -1,4 +1,4 @@
-"""The compiled step (kernel.py) against the numpy code it replaces, and the numpy fallback."""
+"""The compiled step (compiled/step.py) against the numpy code it replaces, and the numpy fallback."""
 
 import numpy as np
 import pinocchio as pin

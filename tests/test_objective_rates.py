@@ -202,7 +202,7 @@ def test_compiled_step_leaves_the_inertia_direction_to_the_numpy_code(robot_name
     ctrl.secondary_direction = "paper"  # the guard is for 'inertia' only
     ctrl.use_kernel = True
     ctrl.compute(robot.update(q, dq), g_co, g_bar)
-    assert ctrl._kernel_call is not None
+    assert ctrl.compiled_plan is not None
     assert not np.allclose(ctrl.compute(robot.update(q2, dq), g_co, g_bar).packed, outputs[0].packed)
 
 

@@ -4,7 +4,7 @@
 step is compiled end to end and the plant is the controller's own model on vector-space
 joints. A stage then costs the robot's Pinocchio pass and one call of ``stage``, which:
 measures the target from the camera (image features or the true g_co), runs the controller
-step of ``kernel._step``, the plant M^-1 (tau + tau_d - C dq - N), the storage and supply
+step of ``step.controller_step``, the plant M^-1 (tau + tau_d - C dq - N), the storage and supply
 terms of (27), and advances the RK4 / RKMK4 scheme of ``Simulation.run`` (same stages, same
 order of operations, exp and dexp^-1 of SE(3) in closed form and by series). A stage the
 controller kernel declines is evaluated by ``Simulation._evaluate`` in Python and handed to
@@ -17,22 +17,17 @@ import math
 
 import numpy as np
 
-from .step import (
-    _F_HEAD,
-    _F_LAMBDA,
-    _F_SIGN,
-    _I_IMAGE,
-    _I_K,
-    _cho_solve,
-    _cholesky,
-    _exp_coefficients,
-    _forward_dynamics,
-    _jit,
-    _step,
-)
+from ..control.adapter import DONE
+from ..control.layout import FINGERPRINT, FloatSlot, GivenSlot, IntSlot, OutputSlot
+from .estimator import measure
+from .jit import jit
+from .linalg import spd_inverse
+from .se3 import dexp_inv, error_vector_of_matrix, exp6, rigid_inverse_times, times
+from .step import controller_step, part, value
+from .visual_feedback import estimation_storage, estimation_supply
 
-__all__ = ["CODES", "EXTREMA", "SIM_F", "SIM_I", "absorb", "new_extrema", "stage", "track_output", "track_state",
-           "track_walls", "work_layout"]
+__all__ = ["CODES", "EXTREMA", "SCALARS", "SIM_F", "SIM_I", "absorb", "fingerprint", "forward_dynamics", "new_extrema",
+           "stage", "track_output", "track_state", "track_walls", "work_layout"]
 
 #: What a stage returns.
 OK, DECLINED, LAST, BAD_VALUE, TOO_FAST, RUNAWAY, NON_FINITE = range(7)
@@ -46,9 +41,9 @@ _H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST, _EFLOOR = range(9)
 #: Integer settings and counters of a run (sim_i); the recorder offsets follow them.
 SIM_I = ("n", "steps", "record_every", "record_index", "row0", "head", "o_t", "o_q", "o_dq", "o_V",
          "o_dissipated", "o_supply", "o_supplied", "o_g_co", "o_g_est", "o_camera", "o_head", "m", "packed",
-         "limits")
+         "limits", "given")
 (_N, _STEPS, _EVERY, _REC, _ROW0, _HEADW, _O_T, _O_Q, _O_DQ, _O_V, _O_DIS, _O_SUP, _O_SUPD, _O_GCO,
- _O_GEST, _O_CAM, _O_HEAD, _M, _P, _NLIM) = range(20)
+ _O_GEST, _O_CAM, _O_HEAD, _M, _P, _NLIM, _G) = range(21)
 
 #: The run-wide extrema every loop tracks at every integration step, whatever it records
 #: (``Result.metrics`` reads them): evaluations of the law, the time of the last one [s], then
@@ -61,10 +56,10 @@ EXTREMA = ("evaluations", "time", "max_joint_speed", "max_control_error", "max_e
  _X_WALL, _X_LASTV) = range(14)
 
 
-@_jit
-def _offsets(n, m, p, nlim):
+@jit
+def _offsets(n, m, p, gs, nlim):
     """Offsets in the work array: state, stage inputs, stage results, running sums, then the
-    controller's scratch (previous basis, SVD start, given, packed output of size p), the
+    controller's scratch (previous basis, SVD start, given of size gs, packed output of size p), the
     run-wide extrema (EXTREMA, then n torques), g_d^-1 (16) and the joint limits (3 nlim:
     index in q, lower, upper)."""
     q = 0
@@ -77,11 +72,11 @@ def _offsets(n, m, p, nlim):
     v = a + 4 * n  # dq_1..dq_4 (4 n)
     K = v + 4 * n  # K_1..K_4 (24)
     theta = K + 24  # the stage increment of the last RKMK stage (6)
-    sc = theta + 6  # diss_1..4, supply_1..4, dissipated, supplied, supplied_abs, V0, V, speed
-    basis = sc + 14
+    sc = theta + 6  # SCALARS
+    basis = sc + _N_SCALARS
     svd = basis + (n - m) * n
     given = svd + m * m
-    packed = given + 6 + 2 * n + 1
+    packed = given + gs
     extrema = packed + p
     d_inv = extrema + len(EXTREMA) + n
     limits = d_inv + 16
@@ -89,12 +84,12 @@ def _offsets(n, m, p, nlim):
     return q, dq, H, qs, dqs, Hs, a, v, K, theta, sc, basis, svd, given, packed, extrema, d_inv, limits, size
 
 
-def work_layout(n: int, m: int, p: int, nlim: int = 0) -> dict[str, int]:
+def work_layout(n: int, m: int, p: int, gs: int, nlim: int = 0) -> dict[str, int]:
     """name -> offset in the work array (``size``: its length) for n joints, m task axes, a
-    packed controller output of p numbers and nlim limited joints."""
+    packed controller output of p numbers, a given vector of gs and nlim limited joints."""
     names = ("q", "dq", "H", "qs", "dqs", "Hs", "a", "v", "K", "theta", "scalars", "basis", "svd_start", "given",
              "packed", "extrema", "d_inv", "limits", "size")
-    return dict(zip(names, (int(x) for x in _offsets(n, m, p, nlim)), strict=True))
+    return dict(zip(names, (int(x) for x in _offsets(n, m, p, gs, nlim)), strict=True))
 
 
 def new_extrema(n: int) -> np.ndarray:
@@ -104,21 +99,21 @@ def new_extrema(n: int) -> np.ndarray:
     return ext
 
 
-@_jit
+@jit
 def _above(ext, i, x):
     """ext[i] = max(ext[i], x), NaN in ext[i] meaning none yet (a NaN x changes nothing)."""
     if ext[i] != ext[i] or x > ext[i]:
         ext[i] = x
 
 
-@_jit
+@jit
 def _below(ext, i, x):
     """ext[i] = min(ext[i], x), NaN in ext[i] meaning none yet."""
     if ext[i] != ext[i] or x < ext[i]:
         ext[i] = x
 
 
-@_jit
+@jit
 def track_state(ext, q, dq, limits):
     """The extrema of the plant's state (q, dq) at one integration step: max |dq_i| and the
     smallest distance of a limited joint to its range (negative: violated). ``limits`` (nlim, 3):
@@ -133,7 +128,7 @@ def track_state(ext, q, dq, limits):
         _below(ext, _X_LIMIT, min(x - limits[j, 1], limits[j, 2] - x))
 
 
-@_jit
+@jit
 def track_walls(ext, joints, camera_position, normals, offsets):
     """The smallest signed distance of the joint origins (j, 3) and the camera (3,) to the walls
     {x : normals[w] . x = offsets[w]} (positive on the free side)."""
@@ -145,32 +140,34 @@ def track_walls(ext, joints, camera_position, normals, offsets):
         _below(ext, _X_WALL, d - offsets[w])
 
 
-@_jit
-def track_output(ext, t, packed, n, H_co, H_bar, D_inv, V, residual):
+@jit
+def track_output(ext, t, packed, index, n, H_co, H_bar, D_inv, V, residual):
     """The extrema of one evaluation of the law at time t (the recorded series' quantities).
 
-    ``packed`` is the controller's packed output (kernel.output_layout), H_co the true g_co,
+    ``packed`` is the controller's packed output, ``index`` a directory of its layout
+    (control.layout.directory: the int plan's head, or the recorder's), H_co the true g_co,
     H_bar the estimate g_bar_co, D_inv = g_d^-1, V the storage and ``residual`` the energy
     balance V(t) - V(0) + dissipated - supplied. The true estimation error is e(g_bar^-1 g_co)
     and the tracking error g_d^-1 g_co, as Result.tracking_errors.
     """
     x0 = len(EXTREMA)
+    tau = part(packed, index, OutputSlot.torque, n)
     for i in range(n):
-        _above(ext, x0 + i, abs(packed[i]))
+        _above(ext, x0 + i, abs(tau[i]))
+    e_c = part(packed, index, OutputSlot.control_error, 6)
     acc = 0.0
     for i in range(6):
-        acc += packed[n + 12 + i] * packed[n + 12 + i]
+        acc += e_c[i] * e_c[i]
     _above(ext, _X_EC, math.sqrt(acc))
-    o = 6 * n + 24
-    _below(ext, _X_MANIP, packed[o + 4])
-    _above(ext, _X_COND, packed[o + 5])
-    H_ee = _rigid_inverse_times(H_bar, H_co)
+    _below(ext, _X_MANIP, value(packed, index, OutputSlot.manipulability))
+    _above(ext, _X_COND, value(packed, index, OutputSlot.condition_number))
+    H_ee = rigid_inverse_times(H_bar, H_co)
     acc = H_ee[0, 3] * H_ee[0, 3] + H_ee[1, 3] * H_ee[1, 3] + H_ee[2, 3] * H_ee[2, 3]
     wx, wy, wz = H_ee[2, 1] - H_ee[1, 2], H_ee[0, 2] - H_ee[2, 0], H_ee[1, 0] - H_ee[0, 1]
     acc += 0.25 * (wx * wx + wy * wy + wz * wz)
     _above(ext, _X_EE, math.sqrt(acc))
     E = np.empty((4, 4))
-    _times(D_inv, H_co, E)
+    times(D_inv, H_co, E)
     _above(ext, _X_TRACK, math.sqrt(E[0, 3] * E[0, 3] + E[1, 3] * E[1, 3] + E[2, 3] * E[2, 3]))
     cos = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
     _above(ext, _X_ROT, math.acos(cos))
@@ -189,111 +186,16 @@ def track_output(ext, t, packed, n, H_co, H_bar, D_inv, V, residual):
     ext[_X_TIME] = t
 
 
-#: Scalars after work["scalars"]: the per-stage terms and the running sums.
-SCALARS = {"dissipated": 8, "supplied": 9, "supplied_abs": 10, "V0": 11, "V": 12, "speed": 13}
+#: The scalars of a run in the work array (work_layout()["scalars"]): the dissipation rate and
+#: the supply of each of the four stages, then the running sums, V(0), V and max |dq_i|.
+SCALARS = ("dissipation_1", "dissipation_2", "dissipation_3", "dissipation_4", "supply_1", "supply_2", "supply_3",
+           "supply_4", "dissipated", "supplied", "supplied_abs", "V0", "V", "speed")
+_S_DISS, _S_SUPPLY = 0, 4  # the first stage's (stage i at + i)
+_S_DISSIPATED, _S_SUPPLIED, _S_SUPPLIED_ABS, _S_V0, _S_V, _S_SPEED = range(8, 14)
+_N_SCALARS = len(SCALARS)
 
 
-@_jit
-def _exp6(xi, H):
-    """H = exp(xi^) (4, 4) for xi = [v; w], in closed form (Taylor series at small angles)."""
-    vx, vy, vz, wx, wy, wz = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
-    a, b, c = _exp_coefficients(wx * wx + wy * wy + wz * wz)
-    # R = I + a w^ + b w^ w^;  p = (I + b w^ + c w^ w^) v.
-    H[0, 0] = 1.0 - b * (wy * wy + wz * wz)
-    H[1, 1] = 1.0 - b * (wx * wx + wz * wz)
-    H[2, 2] = 1.0 - b * (wx * wx + wy * wy)
-    H[0, 1] = -a * wz + b * wx * wy
-    H[1, 0] = a * wz + b * wx * wy
-    H[0, 2] = a * wy + b * wx * wz
-    H[2, 0] = -a * wy + b * wx * wz
-    H[1, 2] = -a * wx + b * wy * wz
-    H[2, 1] = a * wx + b * wy * wz
-    cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx
-    ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
-    H[0, 3] = vx + b * cx + c * ccx
-    H[1, 3] = vy + b * cy + c * ccy
-    H[2, 3] = vz + b * cz + c * ccz
-    H[3, 0] = 0.0
-    H[3, 1] = 0.0
-    H[3, 2] = 0.0
-    H[3, 3] = 1.0
-
-
-#: B_k / k! for the Bernoulli numbers B_0..B_12: dexp^-1 = sum_k B_k / k! (-ad)^k (odd k > 1 vanish).
-_DEXPINV = (1.0, -0.5, 1.0 / 12.0, 0.0, -1.0 / 720.0, 0.0, 1.0 / 30240.0, 0.0, -1.0 / 1209600.0, 0.0,
-            1.0 / 47900160.0, 0.0, -691.0 / 1307674368000.0)
-
-
-@_jit
-def _dexp_inv(theta, x, out):
-    """out = Jlog6(exp(theta^)) x, the inverse right Jacobian of SE(3) applied to x (6,).
-
-    The Bernoulli series to order 12: below rounding for |theta| < 0.3 (the stage increments
-    h K of a simulation are far smaller), ~1e-9 at |theta| = 1. At small angles it is closer
-    to the exact value than pin.Jlog6's Taylor branch (2e-10 off at |theta| = 1e-3).
-    """
-    v0, v1, v2, w0, w1, w2 = theta[0], theta[1], theta[2], theta[3], theta[4], theta[5]
-    y = x.copy()
-    for i in range(6):
-        out[i] = x[i]
-    for k in range(1, 13):
-        # y <- -ad_theta y = -[w x y_v + v x y_w; w x y_w]
-        a0 = -(w1 * y[2] - w2 * y[1] + v1 * y[5] - v2 * y[4])
-        a1 = -(w2 * y[0] - w0 * y[2] + v2 * y[3] - v0 * y[5])
-        a2 = -(w0 * y[1] - w1 * y[0] + v0 * y[4] - v1 * y[3])
-        b0 = -(w1 * y[5] - w2 * y[4])
-        b1 = -(w2 * y[3] - w0 * y[5])
-        b2 = -(w0 * y[4] - w1 * y[3])
-        y[0], y[1], y[2], y[3], y[4], y[5] = a0, a1, a2, b0, b1, b2
-        c = _DEXPINV[k]
-        if c != 0.0:
-            for i in range(6):
-                out[i] += c * y[i]
-
-
-@_jit
-def _spd_inverse(M):
-    """M^-1 (full) of a symmetric positive definite M read from its upper triangle, or an
-    empty array when M is not positive definite."""
-    n = M.shape[0]
-    A = np.empty((n, n))
-    for i in range(n):
-        for j in range(i, n):
-            A[i, j] = M[i, j]
-            A[j, i] = M[i, j]
-    L = _cholesky(A)
-    if L.shape[0] == 0:
-        return L
-    return _cho_solve(L, np.eye(n))
-
-
-@_jit
-def _rigid_inverse_times(A, B):
-    """A^-1 B for rigid 4x4 transforms A, B."""
-    out = np.zeros((4, 4))
-    for i in range(3):
-        for j in range(4):
-            acc = 0.0
-            for k in range(3):
-                acc += A[k, i] * B[k, j]
-            out[i, j] = acc
-        out[i, 3] -= A[0, i] * A[0, 3] + A[1, i] * A[1, 3] + A[2, i] * A[2, 3]
-    out[3, 3] = 1.0
-    return out
-
-
-@_jit
-def _times(A, B, out):
-    """out = A B for 4x4 transforms."""
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += A[i, k] * B[k, j]
-            out[i, j] = acc
-
-
-@_jit
+@jit
 def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, work, rows):
     """Evaluate RK4 stage ``which`` (0-3) of step ``step`` and advance the scheme; a code.
 
@@ -304,17 +206,18 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     ``table`` rows hold the target at the stage times (2 per step: k h and (k + 1/2) h,
     from row sim_i[row0]): H_wo (16), V_wo (6), tau_d (n). The stage's (q, dq, g_bar) are
     read from the work array, where ``absorb`` left them. ``floats`` is sim_f then the
-    controller's plan_f, ``ints`` sim_i then plan_i (kernel.pack_plan).
+    controller's plan_f, ``ints`` sim_i then plan_i (control/layout.py; its directory names
+    every position in the plans and in the packed output).
     """
     sim_f, plan_f = floats[: len(SIM_F)], floats[len(SIM_F) :]
     sim_i, plan_i = ints[: len(SIM_I)], ints[len(SIM_I) :]
     n, m = sim_i[_N], sim_i[_M]
     r = n - m
-    o = _offsets(n, m, sim_i[_P], sim_i[_NLIM])
+    o = _offsets(n, m, sim_i[_P], sim_i[_G], sim_i[_NLIM])
     o_qs, o_dqs, o_Hs = o[3], o[4], o[5]
     Zp = work[o[11] : o[11] + r * n].reshape((r, n))
     svd_start = work[o[12] : o[12] + m * m].reshape((m, m))
-    given = work[o[13] : o[13] + 6 + 2 * n + 1]
+    given = work[o[13] : o[13] + sim_i[_G]]
     packed = work[o[14] : o[14] + sim_i[_P]]
     row = 2 * step + (0 if which == 0 else (2 if which == 3 else 1)) - sim_i[_ROW0]
     H_wo = table[row, 0:16].reshape((4, 4))
@@ -327,97 +230,77 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
         H_wc[i, 3] = p_wc[i]
         H_wc[3, i] = 0.0
     H_wc[3, 3] = 1.0
-    M_inv = _spd_inverse(M)
+    M_inv = spd_inverse(M)
     if M_inv.shape[0] == 0:
         return DECLINED
-    H_co = _rigid_inverse_times(H_wc, H_wo)
+    H_co = rigid_inverse_times(H_wc, H_wo)
     H_s = work[o_Hs : o_Hs + 16].reshape((4, 4))
     q_s = work[o_qs : o_qs + n]
     dq_s = work[o_dqs : o_dqs + n]
-    image = plan_i[_I_IMAGE] != 0
-    H_ee = _rigid_inverse_times(H_s, H_co)
-    if image:  # the features the camera sees, as ImageEstimator.measure
-        k = plan_i[_I_K]
-        o_ph = _F_HEAD + 16 + 36 + 6 * m + 18 + m + n  # P_h in the float plan (kernel.pack_plan)
-        P_h = plan_f[o_ph : o_ph + 4 * k].reshape((k, 4))
-        lam, sign = plan_f[_F_LAMBDA], plan_f[_F_SIGN]
-        features = np.empty((k, 2))
-        for i in range(k):
-            x = P_h[i, 0] * H_co[0, 0] + P_h[i, 1] * H_co[0, 1] + P_h[i, 2] * H_co[0, 2] + P_h[i, 3] * H_co[0, 3]
-            y = P_h[i, 0] * H_co[1, 0] + P_h[i, 1] * H_co[1, 1] + P_h[i, 2] * H_co[1, 2] + P_h[i, 3] * H_co[1, 3]
-            z = P_h[i, 0] * H_co[2, 0] + P_h[i, 1] * H_co[2, 1] + P_h[i, 2] * H_co[2, 2] + P_h[i, 3] * H_co[2, 3]
-            f = lam / (sign * z)
-            features[i, 0] = f * x
-            features[i, 1] = f * y
+    H_ee = rigid_inverse_times(H_s, H_co)
+    if value(plan_i, plan_i, IntSlot.image) != 0:  # the features the camera sees
+        k = value(plan_i, plan_i, IntSlot.k)
+        features = measure(part(plan_f, plan_i, FloatSlot.points, 4 * k).reshape((k, 4)),
+                           value(plan_f, plan_i, FloatSlot.focal_length), value(plan_f, plan_i, FloatSlot.sign), H_co)
     else:  # the exact estimator: e_e = e(g_bar^-1 g_co)
         features = np.zeros((0, 2))
-        given[0], given[1], given[2] = H_ee[0, 3], H_ee[1, 3], H_ee[2, 3]
-        given[3] = 0.5 * H_ee[2, 1] - 0.5 * H_ee[1, 2]
-        given[4] = 0.5 * H_ee[0, 2] - 0.5 * H_ee[2, 0]
-        given[5] = 0.5 * H_ee[1, 0] - 0.5 * H_ee[0, 1]
-    if not _step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i, packed):
+        error_vector_of_matrix(H_ee, part(given, plan_i, GivenSlot.estimation_error, 6))
+    code = controller_step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i,
+                           packed)
+    if code != DONE:  # declined (or STALE, which the loading of compiled/ rules out: the numpy code then)
         return DECLINED
     if which == 0:  # commit the basis, as the controller does at a recorded step
-        o_z = 6 * n + 24 + 6 + m + 3 * n * n
-        for i in range(r):
-            for j in range(n):
-                Zp[i, j] = packed[o_z + i * n + j]
+        Zp[:, :] = part(packed, plan_i, OutputSlot.basis, r * n).reshape((r, n))
     # The plant: M^-1 (tau + tau_d - C dq - N), and the supply of the disturbance.
-    tau = packed[:n].copy()
+    tau = part(packed, plan_i, OutputSlot.torque, n).copy()
     supply = 0.0
     if sim_f[_DIST] != 0.0:
+        dq_err = part(packed, plan_i, OutputSlot.joint_velocity_error, n)
         for i in range(n):
             tau[i] += tau_d[i]
-            supply += packed[5 * n + 24 + i] * tau_d[i]  # joint_velocity_error . tau_d
+            supply += dq_err[i] * tau_d[i]  # visual_feedback.disturbance_supply
     ddq = np.empty(n)
-    _forward_dynamics(M_inv, C, g, dq_s, tau, ddq)
+    forward_dynamics(M_inv, C, g, dq_s, tau, ddq)
     w_pe, w_re = sim_f[_W_PE], sim_f[_W_RE]
-    if sim_f[_STATIC] == 0.0:  # e_e^T W_e Ad(R_ee) V_wo, as PassivityController.estimation_supply
-        lin = 0.0
-        for i in range(3):
-            lin += H_ee[i, 3] * (H_ee[i, 0] * V_wo[0] + H_ee[i, 1] * V_wo[1] + H_ee[i, 2] * V_wo[2])
-        ang = 0.5 * ((H_ee[2, 1] - H_ee[1, 2]) * V_wo[3] + (H_ee[0, 2] - H_ee[2, 0]) * V_wo[4]
-                     + (H_ee[1, 0] - H_ee[0, 1]) * V_wo[5])
-        supply += w_pe * lin + w_re * ang
+    if sim_f[_STATIC] == 0.0:
+        supply += estimation_supply(w_pe, w_re, H_ee, V_wo)
     V = math.nan
-    if which == 0:
-        o_sc2 = 6 * n + 24
-        pp = H_ee[0, 3] * H_ee[0, 3] + H_ee[1, 3] * H_ee[1, 3] + H_ee[2, 3] * H_ee[2, 3]
-        storage = 0.5 * w_pe * pp + w_re * (0.5 * (3.0 - (H_ee[0, 0] + H_ee[1, 1] + H_ee[2, 2])))
-        V = packed[o_sc2 + 1] + packed[o_sc2 + 2] + storage
+    if which == 0:  # visual_feedback.storage
+        V = (value(packed, plan_i, OutputSlot.kinetic_storage) + value(packed, plan_i, OutputSlot.control_storage)
+             + estimation_storage(w_pe, w_re, H_ee))
     return absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows)
 
 
-@_jit
-def _stop_code(V, packed, dq, sc, sim_f, n):
+@jit
+def _stop_code(V, tau, dq, sc, sim_f, n):
     """The checks of Simulation._check at a step's first stage: OK or the stop's code."""
     finite = math.isfinite(V)
     for i in range(n):
-        finite = finite and math.isfinite(packed[i])
+        finite = finite and math.isfinite(tau[i])
     if not finite:
         return BAD_VALUE
     speed = 0.0
     for i in range(n):
         speed = max(speed, abs(dq[i]))
-    sc[13] = speed
+    sc[_S_SPEED] = speed
     if speed > sim_f[_VLIM]:
         return TOO_FAST
-    if sim_f[_CHECK_E] != 0.0 and V > sim_f[_EFAC] * (sc[11] + sc[10]) + sim_f[_EFLOOR]:
+    if sim_f[_CHECK_E] != 0.0 and V > sim_f[_EFAC] * (sc[_S_V0] + sc[_S_SUPPLIED_ABS]) + sim_f[_EFLOOR]:
         return RUNAWAY
     return OK
 
 
-@_jit
+@jit
 def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     """The bookkeeping of stage ``which``: record and checks at stage 0, the RK4 / RKMK4 update,
     and the next stage's (q, dq, g_bar) in the work array. A code (OK, LAST or a stop).
 
     The stage's controller output is the packed array in the work array."""
-    sim_f, sim_i = floats[: len(SIM_F)], ints[: len(SIM_I)]
+    sim_f, sim_i, plan_i = floats[: len(SIM_F)], ints[: len(SIM_I)], ints[len(SIM_I) :]
     n = sim_i[_N]
     nlim = sim_i[_NLIM]
     (o_q, o_dq, o_H, o_qs, o_dqs, o_Hs, o_a, o_v, o_K, o_th, o_sc, o_b, o_svd, o_g, o_p, o_x, o_d, o_l,
-     size) = _offsets(n, sim_i[_M], sim_i[_P], nlim)
+     size) = _offsets(n, sim_i[_M], sim_i[_P], sim_i[_G], nlim)
     packed = work[o_p : o_p + sim_i[_P]]
     h = sim_f[_H]
     q = work[o_q : o_q + n]
@@ -430,11 +313,10 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     A = work[o_a : o_a + 4 * n].reshape((4, n))
     Vs = work[o_v : o_v + 4 * n].reshape((4, n))
     theta = work[o_th : o_th + 6]
-    sc = work[o_sc : o_sc + 14]
-    V_bar = packed[n + 6 : n + 12]
-    o_scal = 6 * n + 24
-    sc[which] = packed[o_scal]  # dissipation
-    sc[4 + which] = supply
+    sc = work[o_sc : o_sc + _N_SCALARS]
+    V_bar = part(packed, plan_i, OutputSlot.estimate_velocity, 6)
+    sc[_S_DISS + which] = value(packed, plan_i, OutputSlot.dissipation)
+    sc[_S_SUPPLY + which] = supply
     for i in range(n):
         A[which, i] = ddq[i]
         Vs[which, i] = dqs[i]
@@ -442,18 +324,18 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
         for i in range(6):
             K[0, i] = V_bar[i]
     else:
-        _dexp_inv(theta, V_bar, K[which])
+        dexp_inv(theta, V_bar, K[which])
     E = np.empty((4, 4))
     if which == 0:
         if step == 0:
-            sc[11] = V
-        sc[12] = V
+            sc[_S_V0] = V
+        sc[_S_V] = V
         ext = work[o_x : o_x + len(EXTREMA) + n]
         track_state(ext, q, dq, work[o_l : o_l + 3 * nlim].reshape((nlim, 3)))
-        track_output(ext, step * h, packed, n, H_co, H, work[o_d : o_d + 16].reshape((4, 4)), V,
-                     V - sc[11] + sc[8] - sc[9])
+        track_output(ext, step * h, packed, plan_i, n, H_co, H, work[o_d : o_d + 16].reshape((4, 4)), V,
+                     V - sc[_S_V0] + sc[_S_DISSIPATED] - sc[_S_SUPPLIED])
         # The checks of Simulation._check; a stop is recorded whatever record_every says.
-        code = _stop_code(V, packed, dq, sc, sim_f, n)
+        code = _stop_code(V, part(packed, plan_i, OutputSlot.torque, n), dq, sc, sim_f, n)
         every = sim_i[_EVERY]
         if step % every == 0 or step == sim_i[_STEPS] or code != OK:
             i = sim_i[_REC]
@@ -463,9 +345,9 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
                 row[sim_i[_O_Q] + j] = q[j]
                 row[sim_i[_O_DQ] + j] = dq[j]
             row[sim_i[_O_V]] = V
-            row[sim_i[_O_DIS]] = sc[8]
+            row[sim_i[_O_DIS]] = sc[_S_DISSIPATED]
             row[sim_i[_O_SUP]] = supply
-            row[sim_i[_O_SUPD]] = sc[9]
+            row[sim_i[_O_SUPD]] = sc[_S_SUPPLIED]
             for a in range(4):
                 for b in range(4):
                     row[sim_i[_O_GCO] + 4 * a + b] = H_co[a, b]
@@ -473,7 +355,7 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
             for a in range(3):
                 row[sim_i[_O_CAM] + a] = H_wc[a, 3]
             o = sim_i[_O_HEAD]
-            for j in range(sim_i[_HEADW]):
+            for j in range(sim_i[_HEADW]):  # the recorded head of the layout starts at 0
                 row[o + j] = packed[j]
             sim_i[_REC] = i + 1
         if code != OK:
@@ -487,8 +369,8 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
             dqs[i] = dq[i] + c * A[which, i]
         for i in range(6):
             theta[i] = c * K[which, i]
-        _exp6(theta, E)
-        _times(H, E, Hs)
+        exp6(theta, E)
+        times(H, E, Hs)
         return OK
     # The step: RK4 on (q, dq), RKMK4 on g_bar, and the energy integrals.
     h6 = h / 6.0
@@ -498,17 +380,18 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     xi = np.empty(6)
     for i in range(6):
         xi[i] = h6 * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
-    _exp6(xi, E)
+    exp6(xi, E)
     Hn = np.empty((4, 4))
-    _times(H, E, Hn)
+    times(H, E, Hn)
     total = 0.0
     for a in range(4):
         for b in range(4):
             H[a, b] = Hn[a, b]
             total += Hn[a, b]
-    sc[8] += h6 * (sc[0] + 2.0 * sc[1] + 2.0 * sc[2] + sc[3])
-    sc[9] += h6 * (sc[4] + 2.0 * sc[5] + 2.0 * sc[6] + sc[7])
-    sc[10] += h6 * (abs(sc[4]) + 2.0 * abs(sc[5]) + 2.0 * abs(sc[6]) + abs(sc[7]))
+    d, u = _S_DISS, _S_SUPPLY
+    sc[_S_DISSIPATED] += h6 * (sc[d] + 2.0 * sc[d + 1] + 2.0 * sc[d + 2] + sc[d + 3])
+    sc[_S_SUPPLIED] += h6 * (sc[u] + 2.0 * sc[u + 1] + 2.0 * sc[u + 2] + sc[u + 3])
+    sc[_S_SUPPLIED_ABS] += h6 * (abs(sc[u]) + 2.0 * abs(sc[u + 1]) + 2.0 * abs(sc[u + 2]) + abs(sc[u + 3]))
     for i in range(n):
         total += q[i] + dq[i]
         qs[i] = q[i]
@@ -519,3 +402,26 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
     if not math.isfinite(total):
         return NON_FINITE
     return OK
+
+
+@jit
+def forward_dynamics(M_inv, C, g, dq, tau, out):
+    """out = M^-1 (tau - C dq - N) of (19), M^-1 read from its upper triangle."""
+    n = dq.shape[0]
+    b = np.empty(n)
+    for i in range(n):
+        acc = tau[i] - g[i]
+        for j in range(n):
+            acc -= C[i, j] * dq[j]
+        b[i] = acc
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (M_inv[i, j] if i <= j else M_inv[j, i]) * b[j]
+        out[i] = acc
+
+
+@jit
+def fingerprint():
+    """The layout's fingerprint this file was compiled with (compiled/__init__ compares it)."""
+    return FINGERPRINT

@@ -6,50 +6,16 @@ import math
 
 import numpy as np
 
-from ..compiled.step import output_layout
 from .extended_space import ExtendedTaskSpace
+from .layout import Layout, output_layout
 from .null_space import dynamically_consistent_jacobian
 
 __all__ = ["ControlOutput"]
 
-_LAYOUTS: dict[tuple[int, int], dict] = {}
-#: Layout entries that are not separate values: the null-space tails and the two extents.
-_NOT_STORED = frozenset(["null_space_velocity", "null_space_velocity_error", "size", "head"])
 
-
-def layout(n: int, m: int) -> dict:
-    """The packed layout for n joints and m task axes (see ``kernel.output_layout``), cached."""
-    key = (n, m)
-    found = _LAYOUTS.get(key)
-    if found is None:
-        found = _LAYOUTS[key] = output_layout(n, m)
-    return found
-
-
-_PACKINGS: dict[tuple[int, int], tuple[list, dict]] = {}
-
-
-def _packing(n: int, m: int) -> tuple[list, dict]:
-    """(stored names in layout order, constant parts) for ``ControlOutput.from_fields``: the
-    parts the compiled step stores only when it leaves J_n_dot out are NaN, ``rate_pending`` 0."""
-    key = (n, m)
-    found = _PACKINGS.get(key)
-    if found is None:
-        lay = layout(n, m)
-        order = []  # array names, and tuples of consecutive scalar names (packed by one np.array)
-        for name, (_, _, shape) in sorted(lay.items(), key=lambda item: item[1][0]):
-            if name in _NOT_STORED:
-                continue
-            if shape is None and name != "rate_pending":
-                if order and isinstance(order[-1], tuple):
-                    order[-1] += (name,)
-                else:
-                    order.append((name,))
-            else:
-                order.append(name)
-        fill = {"inertia": np.full(n * n, np.nan), "coriolis": np.full(n * n, np.nan), "rate_pending": np.zeros(1)}
-        found = _PACKINGS[key] = (order, fill)
-    return found
+def layout(n: int, m: int) -> Layout:
+    """The packed layout for n joints and m task axes (control/layout.py), cached."""
+    return output_layout(n, m)
 
 
 class _Field:
@@ -133,11 +99,11 @@ class ControlOutput:
     def __init__(self, packed: np.ndarray, n: int, m: int):
         self.packed = packed
         self.n, self.m = n, m
-        self._layout = layout(n, m)
+        self._layout = output_layout(n, m)
         self._extended = None
 
     @classmethod
-    def wrap(cls, packed: np.ndarray, n: int, m: int, lay: dict) -> ControlOutput:
+    def wrap(cls, packed: np.ndarray, n: int, m: int, lay: Layout) -> ControlOutput:
         """``ControlOutput(packed, n, m)`` with its layout already at hand (the real-time path)."""
         out = cls.__new__(cls)
         out.packed = packed
@@ -148,14 +114,14 @@ class ControlOutput:
         return out
 
     @staticmethod
-    def layout(n: int, m: int) -> dict:
-        """name -> (start, stop, shape) of every quantity in ``packed``."""
-        return layout(n, m)
+    def layout(n: int, m: int) -> Layout:
+        """name -> (start, stop, shape) of every quantity in ``packed`` (control/layout.py)."""
+        return output_layout(n, m)
 
     @staticmethod
     def size(n: int, m: int) -> int:
         """Length of the packed array for n joints and m task axes."""
-        return layout(n, m)["size"][1]
+        return output_layout(n, m).size
 
     @classmethod
     def from_fields(cls, **fields) -> ControlOutput:
@@ -172,17 +138,14 @@ class ControlOutput:
         s = ext.singular_values
         values.setdefault("manipulability", math.prod(s.tolist()))
         values.setdefault("condition_number", float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf)
-        order, fill = _packing(n, m)
+        # M and C are stored only by the compiled step, when it leaves the rows of J_n_dot out.
+        for name in ("inertia", "coriolis", "rate_pending"):
+            values.pop(name, None)
         try:
-            parts = [
-                fill[entry] if entry in fill
-                else np.array([values[name] for name in entry], dtype=float) if isinstance(entry, tuple)
-                else np.asarray(values[entry], dtype=float).reshape(-1)
-                for entry in order
-            ]
+            packed = output_layout(n, m).pack(values)
         except KeyError as exc:
             raise TypeError(f"ControlOutput.from_fields is missing {exc.args[0]!r}") from None
-        out = cls(np.concatenate(parts), n, m)
+        out = cls(packed, n, m)
         out._extended = ext
         return out
 
@@ -193,7 +156,7 @@ class ControlOutput:
             get = self._get
             J_e_inv, J_e_dot = get("inverse"), get("jacobian_rate")
             Z, Z_dot = get("basis"), get("basis_rate")
-            if self.packed[self._layout["rate_pending"][0]] == 1.0:
+            if self.packed[self._layout["rate_pending"].start] == 1.0:
                 # The step left the rows of J_n_dot out (dynamic J_n, r > 1): form them here.
                 C = get("coriolis")
                 J_e_dot = J_e_dot.copy()

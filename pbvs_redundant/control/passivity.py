@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import numpy as np
 import pinocchio as pin
 
@@ -9,13 +12,17 @@ from ..exceptions import CameraError, ModelError, NonFiniteError, StateError
 from ..gains import Gains
 from ..robot import Robot, RobotState
 from ..tasks import SecondaryObjective
+from ..tasks.base import OBJECTIVE_GIVEN
+from . import adapter
+from .adapter import DONE, STALE
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
+from .layout import Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts
 from .null_space import NULL_SPACE_METHODS, solve_spd
 from .output import ControlOutput
 from .visual_feedback import control_storage, estimation_storage, estimation_supply, visual_feedback
 
-__all__ = ["ControlOutput", "PassivityController"]
+__all__ = ["CompiledPlan", "ControlOutput", "PassivityController"]
 
 #: How grad H enters xnd_dot: through the orthonormal basis Z, through J_n as printed in (18),
 #: or through (Z M Z^T)^-1 Z (docs/null_space_directions.md).
@@ -26,24 +33,40 @@ DEFAULT_CONDITION_LIMIT = 1e6
 
 
 def _kernel_wanted() -> bool:
-    import importlib.util
-    import os
-
-    if os.environ.get("PBVS_NO_NUMBA", "") not in ("", "0"):
-        return False
-    return importlib.util.find_spec("numba") is not None
+    """Whether a compiled step is on offer (control.adapter): the default of ``use_kernel``."""
+    return adapter.available()
 
 
-_COMPILED: list = []
+class CompiledPlan(NamedTuple):
+    """What the compiled step needs besides the robot's arrays, for the current settings.
 
+    Attributes:
+        step: The compiled step (``adapter.CompiledStep.step``), or None: the numpy code runs.
+        floats: The float plan (layout.PLAN_FLOAT_FIELDS).
+        ints: The int plan (layout.PLAN_INT_FIELDS), the directory first.
+        output: The layout of the packed output.
+        given: What Python hands in (layout.GIVEN_FIELDS); the controller fills it.
+        given_layout: Its layout.
+        basis: Where the basis Z sits in the packed output.
+        whole_step: The compiled step can take the whole step (no active objective left to Python).
+        objective_in_python: Python evaluates the objective (or its value) and hands it in.
+        compiled_measurement: The estimator is the linearized image one (the compiled code
+            forms e_e from the features) or the exact one (e_e = e(g_bar^-1 g_co)).
+        blank: The output with the fields the compiled code does not know (added to the
+            layout after it) at their ``fill``, to start from; None when it writes every field.
+    """
 
-def _kernel():
-    """The kernel module when numba compiled it, imported on first use (~0.3 s), or None."""
-    if not _COMPILED:
-        from ..compiled import step as kernel
-
-        _COMPILED.append(kernel if kernel.AVAILABLE else None)
-    return _COMPILED[0]
+    step: Callable | None
+    floats: np.ndarray
+    ints: np.ndarray
+    output: Layout
+    given: np.ndarray
+    given_layout: Layout
+    basis: Slot
+    whole_step: bool
+    objective_in_python: bool
+    compiled_measurement: bool
+    blank: np.ndarray | None
 
 
 class _Setting:
@@ -219,8 +242,10 @@ class PassivityController:
         self.secondary_gain = secondary_gain
         self.condition_limit = float(condition_limit)
         self._previous_basis: np.ndarray | None = None
-        self._svd_start = np.eye(robot.m)
-        #: Use the compiled step (kernel.py) when numba is there; False forces the numpy code.
+        #: The compiled SVD's first guess of J_b's left singular vectors (m, m): the last step's.
+        self.svd_start = np.eye(robot.m)
+        #: Use the compiled step (compiled/, through control.adapter) when numba is there;
+        #: False forces the numpy code.
         self.use_kernel = _kernel_wanted()
         self._plan = None
         self._prepare()
@@ -242,7 +267,7 @@ class PassivityController:
         self._all_axes = len(axes) == 6
         objective = self.objective
         self._active = objective is not None and self.secondary_gain != 0.0 and robot.r > 0
-        # The constants of the compiled step (kernel.pack_plan), in two arrays.
+        # The constants of the compiled step, in two arrays (control/layout.py).
         est = self.estimator
         image = isinstance(est, ImageEstimator) and est.iterations == 0
         if image:
@@ -252,43 +277,80 @@ class PassivityController:
         else:
             P_h, minus_skew, lam, sign = np.zeros((0, 4)), np.zeros((0, 3, 3)), 1.0, 1.0
         form = objective.compiled_form() if objective is not None else None
-        from ..compiled.step import OBJECTIVE_GIVEN, pack_plan
-
-        kind, data, q_index, v_index = form if form is not None else (OBJECTIVE_GIVEN, (), (), ())
+        kind = form.kind if form is not None else OBJECTIVE_GIVEN
+        data = form.data if form is not None else {}
+        q_index, v_index = (form.q_index, form.v_index) if form is not None else ((), ())
         self._kernel_image = image
-        self._kernel_objective = kind
         #: An objective the kernel cannot evaluate: Python evaluates it and hands in H (h, dh/dt).
         self._python_objective = objective is not None and kind == OBJECTIVE_GIVEN
+        n, m = robot.n, robot.m
+        floats, ints = plan_layouts(n, m, len(P_h), len(q_index), len(data.get("posture", ())))
+        output, given = output_layout(n, m), given_layout(n)
         w_pc, w_rc = (float(x) for x in gains.control_weight)
-        flags = (self.null_space == "dynamic", gains.inertia_shaped, image,
-                 self.secondary_direction == "projected", self._active)
-        scalars = (w_pc, w_rc, lam, sign, self.condition_limit, self.secondary_gain)
-        self._plan = pack_plan(
-            robot.n, robot.m, axes, flags, scalars, self._H_d_inv, self._minus_Ad_d_inv_T, self._G, self._W_c,
-            self._W_e, self._minus_K_e, self._K_c_task, gains.velocity, P_h, minus_skew, kind, data, q_index, v_index,
-        )
-        n = robot.n
-        self._given = np.zeros(6 + 2 * n + 1)  # [e_e, h, dh/dt, H] when Python computes them
-        self._given[-1] = np.nan
+        plan_f = floats.pack({
+            "w_pc": w_pc, "w_rc": w_rc, "focal_length": lam, "sign": sign, "condition_limit": self.condition_limit,
+            "secondary_gain": self.secondary_gain, "reference_inverse": self._H_d_inv,
+            "minus_adjoint_transpose": self._minus_Ad_d_inv_T, "control_map": self._G, "control_weight": self._W_c,
+            "estimation_weight": self._W_e, "minus_estimation_gain": self._minus_K_e,
+            "task_control_gain": self._K_c_task, "velocity_gain": gains.velocity, "points": P_h,
+            "minus_skew": minus_skew, "posture": (), "limit_lower": (), "limit_upper": (), "limit_margin": (), **data,
+        })
+        plan_i = ints.pack({
+            "directory": directory(output, floats, ints, given), "n": n, "m": m, "k": len(P_h),
+            "dynamic": self.null_space == "dynamic", "inertia_shaped": gains.inertia_shaped, "image": image,
+            "projected": self.secondary_direction == "projected", "active": self._active, "objective": kind,
+            "limited": len(q_index), "axes": axes, "q_index": q_index, "v_index": v_index,
+        }, dtype=np.int64)
+        given_values = given.pack({})
+        self._given_error = given.view(given_values, "estimation_error")
+        self._given_gradient = given.view(given_values, "gradient")
+        self._given_gradient_rate = given.view(given_values, "gradient_rate")
+        self._given_value_at = given["objective_value"].start
         self._no_features = np.zeros((0, 2))
-        self._out_size = ControlOutput.size(n, robot.m)
-        # What a kernel call needs: (step, plan_f, plan_i, output size, layout, basis slice and
-        # shape); step() uses it when the kernel can take the whole step (no Python objective).
-        kernel = _kernel() if self.use_kernel else None
+        compiled = adapter.compiled_step() if self.use_kernel else None
         if self._active and self.secondary_direction == "inertia":
-            kernel = None  # no compiled twin of this direction yet: the numpy code takes every step
-        self._fast = self._kernel_call = None
-        if kernel is not None:
-            lay = ControlOutput.layout(n, robot.m)
-            a, b, shape = lay["basis"]
-            self._kernel_call = (kernel.controller_step, *self._plan, lay, slice(a, b), shape)
-            if not (self._active and kind == OBJECTIVE_GIVEN):
-                self._fast = self._kernel_call
+            compiled = None  # no compiled twin of this direction yet: the numpy code takes every step
+        # A field of the output the compiled code has no slot for is not written by it: it
+        # starts at its fill, and without one the numpy code takes every step.
+        unknown = [field for field in output.fields if field.name not in OutputSlot.__members__]
+        if any(field.fill is None for field in unknown):
+            compiled = None
+        blank = None
+        if unknown:
+            blank = np.zeros(output.size)
+            for field in unknown:
+                start, stop, _ = output[field.name]
+                blank[start:stop] = field.fill
+        self._plan = CompiledPlan(
+            None if compiled is None else compiled.step, plan_f, plan_i, output, given_values, given, output["basis"],
+            not (self._active and kind == OBJECTIVE_GIVEN), self._python_objective,
+            image or isinstance(est, ExactEstimator), blank,
+        )
+        #: The plan when the compiled step takes the whole step (``step``'s fast path), else None.
+        self._fast = self._plan if compiled is not None and self._plan.whole_step else None
+
+    @property
+    def compiled_plan(self) -> CompiledPlan | None:
+        """The constants of the compiled step for the current settings, or None when the numpy
+        code runs (``use_kernel`` False, no compiled step on offer, or settings it lacks)."""
+        if self._plan is None:
+            self._prepare()
+        return self._plan if self._plan.step is not None else None
+
+    @property
+    def previous_basis(self) -> np.ndarray | None:
+        """The null-space basis Z (r, n) of the last committed step, which the next aligns to
+        (None before the first)."""
+        return self._previous_basis
+
+    @previous_basis.setter
+    def previous_basis(self, basis: np.ndarray | None) -> None:
+        self._previous_basis = basis
 
     def reset(self) -> None:
         """Forget the previous null-space basis (start of a new trajectory)."""
         self._previous_basis = None
-        self._svd_start = np.eye(self.robot.m)
+        self.svd_start = np.eye(self.robot.m)
 
     def step(
         self,
@@ -328,7 +390,8 @@ class PassivityController:
         if out is None:  # a step the numpy code must decide (it raises where it should)
             return self.compute(robot.update(q, dq), measurement, object_pose_estimate, commit)
         if commit:
-            self._previous_basis = out.packed[fast[4]].reshape(fast[5])
+            start, stop, shape = fast.basis
+            self._previous_basis = out.packed[start:stop].reshape(shape)
         return out
 
     def compute(
@@ -452,20 +515,17 @@ class PassivityController:
         )
 
     def _compute_compiled(self, state, measurement, g_bar, commit) -> ControlOutput | None:
-        """``compute`` by the compiled kernel, or None where the numpy code must decide."""
-        kernel = _kernel()
-        if kernel is None:
-            self.use_kernel = False
-            return None
-        # The kernel is compiled for Pinocchio's column-major arrays (Robot.update keeps C so);
-        # M and M^-1 are symmetric, so their transposes serve.
-        M, M_inv, C = state.M, state.M_inv, state.C
+        """``compute`` by the compiled step, or None where the numpy code must decide."""
         if self._plan is None:
             self._prepare()
-        if self._kernel_call is None:  # _prepare declined the kernel for these settings
+        plan = self._plan
+        if plan.step is None:  # _prepare declined the compiled step for these settings
             return None
+        # The step is compiled for Pinocchio's column-major arrays (Robot.update keeps C so);
+        # M and M^-1 are symmetric, so their transposes serve.
+        M, M_inv, C = state.M, state.M_inv, state.C
         out = self._run_kernel(
-            self._kernel_call, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
+            plan, M.T if M.flags.c_contiguous else M, M_inv.T if M_inv.flags.c_contiguous else M_inv,
             np.asfortranarray(C), state.g, state.body_jacobian_6d, state.body_jacobian_6d_rate,
             state.q, state.dq, measurement, g_bar, state,
         )
@@ -473,33 +533,40 @@ class PassivityController:
             self._previous_basis = out._get("basis")
         return out
 
-    def _run_kernel(self, call, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, g_bar, state):
-        """One call of the compiled step (``call`` is ``_kernel_call``); None when it declines.
+    def _run_kernel(self, plan: CompiledPlan, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, g_bar, state):
+        """One call of the compiled step; None when it declines.
 
         ``state`` is the robot update when the caller has one; an objective the kernel cannot
         evaluate is then evaluated on it (or on a new update at (q, dq)).
         """
-        kernel_step, plan_f, plan_i, lay = call[:4]
-        given = self._given
         if self._kernel_image:
             features = measurement  # checked_measurement made it (k, 2) float
         else:
             features = self._no_features
-            given[:6] = self.estimator.estimation_error(measurement, g_bar)
+            self._given_error[:] = self.estimator.estimation_error(measurement, g_bar)
+        given = plan.given
         if self._python_objective:
             if state is None:
                 state = self.robot.update(q, dq)
-            n = self.robot.n
             if self._active:
-                given[-1], given[6 : 6 + n], given[6 + n : 6 + 2 * n] = self.objective.evaluate(state)
+                given[self._given_value_at], self._given_gradient[:], self._given_gradient_rate[:] = (
+                    self.objective.evaluate(state)
+                )
             else:
-                given[-1] = self.objective.value(state)
-        packed = np.empty(self._out_size)
-        if not kernel_step(
-            M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self._svd_start, g_bar.homogeneous,
-            features, given, plan_f, plan_i, packed,
-        ):
-            return None
+                given[self._given_value_at] = self.objective.value(state)
+        lay = plan.output
+        packed = np.empty(lay.size) if plan.blank is None else plan.blank.copy()
+        code = plan.step(
+            M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self.svd_start, g_bar.homogeneous,
+            features, given, plan.floats, plan.ints, packed,
+        )
+        if code != DONE:
+            if code != STALE:
+                return None
+            adapter.compiled_step().refresh()  # a numba cache older than control/layout.py
+            if plan.step(M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self.svd_start,
+                         g_bar.homogeneous, features, given, plan.floats, plan.ints, packed) != DONE:
+                return None
         return ControlOutput.wrap(packed, self.robot.n, self.robot.m, lay)
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:

@@ -15,8 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from ..control.estimator import ExactEstimator
-from ..control.passivity import ControlOutput, PassivityController, _kernel
+from ..control.passivity import ControlOutput, PassivityController
 from ..exceptions import DivergenceError
 from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
@@ -31,13 +30,10 @@ def applicable(sim) -> bool:
     ctrl = sim.controller
     if sim.mode != "continuous" or sim.plant is not sim.robot or not sim.robot.vector_space:
         return False
-    if not isinstance(ctrl, PassivityController) or not ctrl.use_kernel or _kernel() is None:
+    if not isinstance(ctrl, PassivityController) or not ctrl.use_kernel:
         return False
-    if ctrl._plan is None:
-        ctrl._prepare()
-    if ctrl._fast is None or ctrl._python_objective:
-        return False
-    return ctrl._kernel_image or isinstance(ctrl.estimator, ExactEstimator)
+    plan = ctrl.compiled_plan
+    return plan is not None and plan.whole_step and not plan.objective_in_python and plan.compiled_measurement
 
 
 def _table(sim, first_step: int, steps: int) -> np.ndarray:
@@ -70,13 +66,14 @@ def run_compiled(sim, rec, bar):
     from ..compiled import loop as lk
 
     ctrl, robot = sim.controller, sim.robot
+    plan = ctrl.compiled_plan
     n, h, steps = robot.nv, sim.dt, sim.steps
-    size = ControlOutput.size(n, robot.m)
-    lay = lk.work_layout(n, robot.m, size, len(rec.limits))
+    size = plan.output.size
+    lay = lk.work_layout(n, robot.m, size, plan.given.size, len(rec.limits))
     work = np.zeros(lay["size"])
     H0 = sim.estimate_pose.homogeneous.reshape(16)
     for name, value in (("q", sim.q0), ("dq", sim.dq0), ("H", H0), ("qs", sim.q0), ("dqs", sim.dq0), ("Hs", H0),
-                        ("svd_start", ctrl._svd_start.reshape(-1)), ("given", ctrl._given),
+                        ("svd_start", ctrl.svd_start.reshape(-1)), ("given", plan.given),
                         ("extrema", rec.extrema), ("d_inv", rec.reference_inverse.reshape(-1)),
                         ("limits", rec.limits.reshape(-1))):
         work[lay[name] : lay[name] + value.size] = value
@@ -85,28 +82,29 @@ def run_compiled(sim, rec, bar):
         a = lay[name]
         return work[a : a + int(np.prod(shape))].reshape(shape)
 
+    if plan.blank is not None:  # fields the compiled code does not write, at their fill
+        work[lay["packed"] : lay["packed"] + size] = plan.blank
     q_s, dq_s, H_s = view("qs", (n,)), view("dqs", (n,)), view("Hs", (4, 4))
     rec.extrema = view("extrema", rec.extrema.shape)  # the kernel tracks them in place
-    scalars = view("scalars", (14,))
+    scalars = view("scalars", (len(lk.SCALARS),))
     basis, packed = view("basis", (robot.r, n)), view("packed", (size,))
     w_pe, w_re = ctrl.gains.estimation_weight
     sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim._check_energy), float(sim._static),
              float(sim.disturbance is not None), sim._floor]
     cols = rec.columns
     sim_i = np.array(
-        [n, steps, sim.record_every, 0, 0, rec.layout["head"][1]]
+        [n, steps, sim.record_every, 0, 0, plan.output.head]
         + [cols[c][0] for c in ("t", "q", "dq", "V", "dissipated", "supply", "supplied", "g_co", "g_co_est",
                                 "camera_position", "head")]
-        + [robot.m, size, len(rec.limits)],
+        + [robot.m, size, len(rec.limits), plan.given.size],
         dtype=np.int64,
     )
-    plan_f, plan_i = ctrl._plan
-    floats = np.concatenate([sim_f, plan_f])
-    ints = np.concatenate([sim_i, plan_i])
+    floats = np.concatenate([sim_f, plan.floats])
+    ints = np.concatenate([sim_i, plan.ints])
     REC, ROW0 = lk.SIM_I.index("record_index"), lk.SIM_I.index("row0")
     M, _, C, g = robot.dynamics_views
     R_wc, p_wc = robot.camera_views
-    cond_at = rec.layout["condition_number"][0]
+    cond_at = plan.output["condition_number"].start
     warn_above = sim.condition_warning
     stage, absorb = lk.stage, lk.absorb
     OK, DECLINED, LAST = lk.OK, lk.DECLINED, lk.LAST
@@ -118,11 +116,11 @@ def run_compiled(sim, rec, bar):
         """Stage ``which`` by Simulation._evaluate (the numpy controller where the kernel declines)."""
         t = step * h if which == 0 else ((step + 1) * h if which == 3 else step * h + 0.5 * h)
         if step > 0 or which > 0:
-            ctrl._previous_basis = basis
+            ctrl.previous_basis = basis
         ddq, out, V, supply, g_co, _, _ = sim._evaluate(t, q_s.copy(), dq_s.copy(), pin.SE3(H_s.copy()), which == 0)
         if which == 0:
-            basis[:] = ctrl._previous_basis
-        ctrl._previous_basis = basis
+            basis[:] = ctrl.previous_basis
+        ctrl.previous_basis = basis
         packed[:] = out.packed
         return absorb(which, step, ddq, V, supply, g_co.homogeneous, sim._camera_pose.homogeneous, floats, ints,
                       work, rows)
@@ -172,7 +170,7 @@ def run_compiled(sim, rec, bar):
         interrupts.stop()
         if bar is not None:
             bar(None)
-        ctrl._previous_basis = basis.copy()
+        ctrl.previous_basis = basis.copy()
         rec.i = int(ints[REC])
         rec.extrema = rec.extrema.copy()  # not a view of the work array
     result = rec.result(status, message, time.perf_counter() - start)
@@ -187,6 +185,6 @@ def _raise(sim, code, lk, step, work, lay, scalars, packed):
     # The checks of Simulation._check on the values the kernel saw (it raises with their message).
     dq = work[lay["dq"] : lay["dq"] + n].copy()
     out = ControlOutput(packed.copy(), n, sim.robot.m)
-    V, V0, supplied_abs = scalars[12], scalars[11], scalars[10]
+    V, V0, supplied_abs = (scalars[lk.SCALARS.index(name)] for name in ("V", "V0", "supplied_abs"))
     sim._check(t, dq, V, V0, supplied_abs, out)
     raise DivergenceError(sim._divergence_message(t, f"stop code {code} of the compiled loop"))  # pragma: no cover

@@ -172,10 +172,10 @@ class Simulation:
         """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
         if self.plant is not self.robot or not getattr(self.controller, "use_kernel", False):
             return None
-        from ..control.passivity import _kernel
+        from ..control.adapter import compiled_step
 
-        kernel = _kernel()
-        return None if kernel is None else kernel.forward_dynamics
+        compiled = compiled_step()
+        return None if compiled is None else compiled.forward_dynamics
 
     def _setup_mode(self, mode, period, rate, latency, noise, seed, timeout, compensation):
         if mode not in SIMULATION_MODES:

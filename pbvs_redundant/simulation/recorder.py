@@ -10,6 +10,7 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..compiled import loop as loop_kernel
+from ..control.layout import directory
 from ..control.output import ControlOutput
 from ..tasks import JointLimitObjective
 from .result import Result, json_number
@@ -71,7 +72,9 @@ class Recorder:
         self.sim = sim
         self.i = 0
         self.layout = ControlOutput.layout(r.n, r.m)
-        self._width = self.layout["head"][1]
+        self._width = self.layout.head
+        #: The starts of the output's fields where the compiled trackers read them.
+        self._index = directory(self.layout)
         self.columns = record_columns(r.nq, r.nv, self._width)
         self.rows = np.zeros((capacity, self.columns["head"][1]))
         #: Column views by name (a sample of q is a["q"][i]).
@@ -100,7 +103,7 @@ class Recorder:
     def track(self, t, q, dq, out: ControlOutput, V, residual, g_co, g_bar, camera_pose) -> None:
         """Take one evaluation of the law at time t into the run-wide extrema (every step)."""
         loop_kernel.track_state(self.extrema, q, dq, self.limits)
-        loop_kernel.track_output(self.extrema, t, out.packed, self.sim.robot.nv, g_co.homogeneous,
+        loop_kernel.track_output(self.extrema, t, out.packed, self._index, self.sim.robot.nv, g_co.homogeneous,
                                  g_bar.homogeneous, self.reference_inverse, V, residual)
         if self._walls is not None:
             self.track_walls(self._joint_origins(q, dq), camera_pose.translation)

@@ -2,9 +2,32 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..robot import Robot, RobotState
+
+#: Kinds of objective the compiled step evaluates itself; any other is evaluated in Python and
+#: handed in (``OBJECTIVE_GIVEN``).
+OBJECTIVE_GIVEN, OBJECTIVE_POSTURE, OBJECTIVE_JOINT_LIMITS = 0, 2, 3
+
+
+class CompiledForm(NamedTuple):
+    """What the compiled step needs to evaluate an objective itself.
+
+    Attributes:
+        kind: ``OBJECTIVE_POSTURE`` or ``OBJECTIVE_JOINT_LIMITS``.
+        data: Its constants by name, fields of the float plan (control/layout.py):
+            ``posture`` (q_ref), or ``limit_lower``, ``limit_upper``, ``limit_margin``.
+        q_index: Entries of q it reads (limited joints) (l,).
+        v_index: The same joints' entries of dq and h (l,).
+    """
+
+    kind: int
+    data: dict
+    q_index: tuple = ()
+    v_index: tuple = ()
 
 
 class SecondaryObjective:
@@ -49,9 +72,9 @@ class SecondaryObjective:
         qm = self.robot.integrate(state.q, -eps * dq)
         return (self.gradient_at(qp) - self.gradient_at(qm)) / (2.0 * eps)
 
-    def compiled_form(self):
-        """(kind, data, q_index, v_index) for the compiled step to evaluate H, h and dh/dt
-        itself, or None to have ``evaluate`` called at every step (the default).
+    def compiled_form(self) -> CompiledForm | None:
+        """The ``CompiledForm`` for the compiled step to evaluate H, h and dh/dt itself, or None
+        to have ``evaluate`` called at every step (the default).
 
         The data is copied when the controller prepares its constants: after changing the
         objective's parameters in place, assign the objective to the controller again.

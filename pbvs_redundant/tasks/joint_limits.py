@@ -6,7 +6,7 @@ import numpy as np
 
 from ..exceptions import ModelError
 from ..robot import Robot, RobotState
-from .base import SecondaryObjective
+from .base import OBJECTIVE_JOINT_LIMITS, CompiledForm, SecondaryObjective
 
 
 class JointLimitObjective(SecondaryObjective):
@@ -89,10 +89,8 @@ class JointLimitObjective(SecondaryObjective):
         return -float(np.sum(s_hi**3 + s_lo**3)), h, h_dot
 
     def compiled_form(self):
-        from ..compiled.step import OBJECTIVE_JOINT_LIMITS
-
-        data = (self.lower.copy(), self.upper.copy(), self.delta.copy())
-        return OBJECTIVE_JOINT_LIMITS, data, self.q_index.tolist(), self.v_index.tolist()
+        data = {"limit_lower": self.lower.copy(), "limit_upper": self.upper.copy(), "limit_margin": self.delta.copy()}
+        return CompiledForm(OBJECTIVE_JOINT_LIMITS, data, tuple(self.q_index.tolist()), tuple(self.v_index.tolist()))
 
     def limit_distance(self, q):
         """Smallest distance of a limited joint to its limits (negative: violated).

@@ -7,7 +7,7 @@ import pinocchio as pin
 from scipy.linalg import expm
 
 from ..robot import Robot, RobotState
-from .base import SecondaryObjective
+from .base import OBJECTIVE_POSTURE, CompiledForm, SecondaryObjective
 
 
 def _ad_se3(d: np.ndarray) -> np.ndarray:
@@ -131,6 +131,4 @@ class PostureObjective(SecondaryObjective):
         """q_ref - q is q_ref (-) q only on vector-space joints (not on continuous ones)."""
         if not self.robot.vector_space:
             return None
-        from ..compiled.step import OBJECTIVE_POSTURE
-
-        return OBJECTIVE_POSTURE, (self.reference.copy(),), (), ()
+        return CompiledForm(OBJECTIVE_POSTURE, {"posture": self.reference.copy()})
