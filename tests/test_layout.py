@@ -74,10 +74,18 @@ def _imports(module: str) -> set[str]:
                 if alias.name.split(".")[0] == "pbvs_redundant":
                     out.add(".".join(alias.name.split(".")[1:]) or "__init__")
     out.discard(module)
+    MISSING.update((module, m) for m in out if m not in MODULES and m != "__init__")
     return {m for m in out if m in MODULES or m == "__init__"}
 
 
+#: (importer, target) pairs whose target is no module of the package: a mistyped relative import.
+MISSING: set[tuple[str, str]] = set()
 GRAPH = {m: _imports(m) for m in MODULES}
+
+
+def test_every_package_import_names_a_module_that_exists():
+    """An import inside a function runs only when it is reached: check each one resolves."""
+    assert not MISSING, sorted(MISSING)
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
