@@ -76,8 +76,9 @@ def test_energy_residual_is_the_balance_of_the_storage():
 def test_tracking_errors_are_read_in_the_reference_frame():
     position, angle = hand_result().tracking_errors()
     assert np.allclose(position, 0.01 * np.arange(5), rtol=0, atol=1e-15)
-    # arccos((tr R - 1) / 2) resolves an angle near zero to ~sqrt(eps) only
-    assert np.allclose(angle, 0.1 * np.arange(5), rtol=0, atol=1e-7)
+    # atan2(sin, cos) of the rotation: exact at zero too (arccos of the trace gave ~2e-8 there)
+    assert np.allclose(angle, 0.1 * np.arange(5), rtol=0, atol=1e-15)
+    assert angle[0] == 0.0
     assert Result(hand_result().arrays).tracking_errors() is None  # no reference pose, no tracking error
 
 

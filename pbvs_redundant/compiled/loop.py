@@ -169,8 +169,10 @@ def track_output(ext, t, packed, index, n, H_co, H_bar, D_inv, V, residual):
     E = np.empty((4, 4))
     times(D_inv, H_co, E)
     _above(ext, _X_TRACK, math.sqrt(E[0, 3] * E[0, 3] + E[1, 3] * E[1, 3] + E[2, 3] * E[2, 3]))
-    cos = min(1.0, max(-1.0, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
-    _above(ext, _X_ROT, math.acos(cos))
+    # The rotation angle as atan2(sin, cos): exact near 0, where acos of the trace loses half the digits.
+    sx, sy, sz = E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]
+    sin = 0.5 * math.sqrt(sx * sx + sy * sy + sz * sz)
+    _above(ext, _X_ROT, math.atan2(sin, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)))
     if ext[_X_EVAL] == 0.0:
         ext[_X_DV] = 0.0
     else:

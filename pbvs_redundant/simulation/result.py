@@ -233,8 +233,11 @@ class Result:
         R_d, p_d = D[:3, :3], D[:3, 3]
         position = np.linalg.norm((G[:, :3, 3] - p_d) @ R_d, axis=1)
         R = np.einsum("ji,njk->nik", R_d, G[:, :3, :3])
-        cos = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
-        return position, np.arccos(cos)
+        # The angle as atan2(sin, cos): exact near 0, where arccos of the trace loses half the digits.
+        axis = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+        sin = 0.5 * np.linalg.norm(axis, axis=1)
+        cos = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0)
+        return position, np.arctan2(sin, cos)
 
     def _tracking_metrics(self, ext: dict) -> dict:
         """Maxima over every step (``ext``), RMS and final values over the samples."""
