@@ -89,8 +89,8 @@ def run_compiled(sim, rec, bar):
     scalars = view("scalars", (len(lk.SCALARS),))
     basis, packed = view("basis", (robot.r, n)), view("packed", (size,))
     w_pe, w_re = ctrl.gains.estimation_weight
-    sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim._check_energy), float(sim._static),
-             float(sim.disturbance is not None), sim._floor]
+    sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim.checks_energy), float(sim.static_target),
+             float(sim.disturbance is not None), sim.run_energy_floor]
     cols = rec.columns
     sim_i = np.array(
         [n, steps, sim.record_every, 0, 0, plan.output.head]
@@ -113,16 +113,16 @@ def run_compiled(sim, rec, bar):
     disturbed = sim.disturbance is not None
 
     def fallback(which, step):
-        """Stage ``which`` by Simulation._evaluate (the numpy controller where the kernel declines)."""
+        """Stage ``which`` by Simulation.evaluate (the numpy controller where the kernel declines)."""
         t = step * h if which == 0 else ((step + 1) * h if which == 3 else step * h + 0.5 * h)
         if step > 0 or which > 0:
             ctrl.previous_basis = basis
-        ddq, out, V, supply, g_co, _, _ = sim._evaluate(t, q_s.copy(), dq_s.copy(), pin.SE3(H_s.copy()), which == 0)
+        ddq, out, V, supply, g_co, _, _ = sim.evaluate(t, q_s.copy(), dq_s.copy(), pin.SE3(H_s.copy()), which == 0)
         if which == 0:
             basis[:] = ctrl.previous_basis
         ctrl.previous_basis = basis
         packed[:] = out.packed
-        return absorb(which, step, ddq, V, supply, g_co.homogeneous, sim._camera_pose.homogeneous, floats, ints,
+        return absorb(which, step, ddq, V, supply, g_co.homogeneous, sim.last_camera_pose.homogeneous, floats, ints,
                       work, rows)
 
     status, message, error = "complete", "", None
@@ -157,7 +157,7 @@ def run_compiled(sim, rec, bar):
                             recorded = int(ints[REC])
                             joints[recorded - 1] = origins
                     if packed[cond_at] > warn_above and not rec.warnings:
-                        sim._warn_singularity(rec, step * h, float(packed[cond_at]), stacklevel=4)
+                        sim.warn_singularity(rec, step * h, float(packed[cond_at]), stacklevel=4)
                 if code == LAST:
                     break
                 if code != OK:
@@ -165,7 +165,7 @@ def run_compiled(sim, rec, bar):
             if bar is not None and step < steps:
                 bar(step + 1)
     except STOPPING as exc:
-        status, message, error = stop_status(exc, step * h, sim._divergence_message)
+        status, message, error = stop_status(exc, step * h, sim.divergence_message)
     finally:
         interrupts.stop()
         if bar is not None:
@@ -181,10 +181,10 @@ def _raise(sim, code, lk, step, work, lay, scalars, packed):
     """The DivergenceError of the Python loop for a stop code of the compiled one."""
     n, t = sim.robot.nv, step * sim.dt
     if code == lk.NON_FINITE:
-        raise DivergenceError(sim._divergence_message(t + sim.dt, "the state became non-finite"))
-    # The checks of Simulation._check on the values the kernel saw (it raises with their message).
+        raise DivergenceError(sim.divergence_message(t + sim.dt, "the state became non-finite"))
+    # The checks of Simulation.check on the values the kernel saw (it raises with their message).
     dq = work[lay["dq"] : lay["dq"] + n].copy()
     out = ControlOutput(packed.copy(), n, sim.robot.m)
     V, V0, supplied_abs = (scalars[lk.SCALARS.index(name)] for name in ("V", "V0", "supplied_abs"))
-    sim._check(t, dq, V, V0, supplied_abs, out)
-    raise DivergenceError(sim._divergence_message(t, f"stop code {code} of the compiled loop"))  # pragma: no cover
+    sim.check(t, dq, V, V0, supplied_abs, out)
+    raise DivergenceError(sim.divergence_message(t, f"stop code {code} of the compiled loop"))  # pragma: no cover

@@ -162,11 +162,11 @@ class Simulation:
         self.joint_limits = JointLimitObjective(robot) if _has_limits(robot) else None
         self._zero_torque = np.zeros(robot.nv)
         self._target_key, self._target_memo = None, {}
-        self._g_wo = self._g_co = self._camera_pose = None
+        self._g_wo = self._g_co = self.last_camera_pose = None
         self._fast_plant = None  # set at the start of each run (the controller's use_kernel may change)
         #: Integrate with the compiled loop where it applies (compiled_loop.py); False: the Python loop.
         self.compiled_loop = True
-        self._floor = 0.0  # energy_floor(), set at the start of each run
+        self.run_energy_floor = 0.0  # energy_floor(), set at the start of each run
 
     def _compiled_plant(self):
         """The compiled M^-1 (tau - C dq - N) when the plant is the controller's model, or None."""
@@ -183,7 +183,7 @@ class Simulation:
         self.mode = mode
         # The runaway-energy test needs V(t) <= V(0) + supplied energy, which only the
         # passive law in continuous time guarantees.
-        self._check_energy = mode == "continuous" and self.controller.passive
+        self.checks_energy = mode == "continuous" and self.controller.passive
         self.sampled_camera = None
         if mode == "continuous":
             return
@@ -213,7 +213,8 @@ class Simulation:
         )
 
     @property
-    def _static(self) -> bool:
+    def static_target(self) -> bool:
+        """Whether the target never moves (then it supplies no power to (27))."""
         return isinstance(self.motion, StaticMotion)
 
     def _target_at(self, t: float):
@@ -229,7 +230,7 @@ class Simulation:
         memo = self._target_memo
         hit = memo.get(t)
         if hit is None:
-            if self._static:
+            if self.static_target:
                 g_wo, V_wo = self.motion.pose(t, self.world_object_pose), None
             else:
                 g_wo, V_wo = self.motion.pose_and_velocity(t, self.world_object_pose)
@@ -239,14 +240,16 @@ class Simulation:
         return hit
 
     # ------------------------------------------------------------------ one evaluation
-    def _evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
+    def evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
+        """One evaluation of the closed loop at (t, q, dq, g_bar): the plant's acceleration, the
+        controller's output, V of (27) (at committed evaluations), the supply, g_co, g_ee, tau_d."""
         g_wo, V_wo = self._target_at(t)
         self._g_wo = g_wo
         # The controller's step runs the robot's Pinocchio pass, then asks _measure for the
         # features the camera sees from there.
         out = self.controller.step(q, dq, self._measure, g_bar, commit=commit)
         g_co = self._g_co
-        static = self._static
+        static = self.static_target
         tau = out.torque
         if self.disturbance is None:
             tau_d = self._zero_torque
@@ -272,7 +275,7 @@ class Simulation:
 
     def _measure(self, camera_pose: pin.SE3):
         """What the estimator measures of the target from the camera pose g_wc (kept for the record)."""
-        self._camera_pose = camera_pose
+        self.last_camera_pose = camera_pose
         g_co = self._g_co = camera_pose.actInv(self._g_wo)  # g_wc^-1 g_wo
         return self.controller.estimator.measure(g_co)
 
@@ -299,7 +302,7 @@ class Simulation:
             progress: True for a progress bar on stderr (shown for runs longer than a
                 second), or a callback ``progress(step, steps)``.
         """
-        self._floor = self.energy_floor()
+        self.run_energy_floor = self.energy_floor()
         if self.mode == "sampled":
             return run_sampled(self, progress)
         self.controller.reset()
@@ -321,15 +324,15 @@ class Simulation:
             for step in range(self.steps + 1):
                 interrupts.check()
                 t = step * h
-                a1, o1, V, s1, g_co, g_ee, tau_d = self._evaluate(t, q, dq, g, commit=True)
+                a1, o1, V, s1, g_co, g_ee, tau_d = self.evaluate(t, q, dq, g, commit=True)
                 if V0 is None:
                     V0 = V
                 if o1.condition_number > self.condition_warning and not rec.warnings:
-                    self._warn_singularity(rec, t, o1.condition_number)
-                rec.track(t, q, dq, o1, V, V - V0 + dissipated - supplied, g_co, g, self._camera_pose)
-                stop = self._stop(t, dq, V, V0, supplied_abs, o1)
+                    self.warn_singularity(rec, t, o1.condition_number)
+                rec.track(t, q, dq, o1, V, V - V0 + dissipated - supplied, g_co, g, self.last_camera_pose)
+                stop = self.stop_reason(t, dq, V, V0, supplied_abs, o1)
                 if step % self.record_every == 0 or step == self.steps or stop is not None:
-                    rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self._camera_pose)
+                    rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self.last_camera_pose)
                 if stop is not None:
                     raise stop
                 if step == self.steps:
@@ -338,7 +341,7 @@ class Simulation:
                 K1 = o1.estimate_velocity
                 E2 = pin.exp6(0.5 * h * K1)
                 dq2 = dq + 0.5 * h * a1
-                a2, o2, _, s2, *_ = self._evaluate(
+                a2, o2, _, s2, *_ = self.evaluate(
                     t + 0.5 * h,
                     pin.integrate(model, q, 0.5 * h * dq),
                     dq2,
@@ -348,7 +351,7 @@ class Simulation:
                 K2 = pin.Jlog6(E2) @ o2.estimate_velocity
                 E3 = pin.exp6(0.5 * h * K2)
                 dq3 = dq + 0.5 * h * a2
-                a3, o3, _, s3, *_ = self._evaluate(
+                a3, o3, _, s3, *_ = self.evaluate(
                     t + 0.5 * h,
                     pin.integrate(model, q, 0.5 * h * dq2),
                     dq3,
@@ -358,7 +361,7 @@ class Simulation:
                 K3 = pin.Jlog6(E3) @ o3.estimate_velocity
                 E4 = pin.exp6(h * K3)
                 dq4 = dq + h * a3
-                a4, o4, _, s4, *_ = self._evaluate(
+                a4, o4, _, s4, *_ = self.evaluate(
                     # (step + 1) h, not t + h: the next step's first evaluation has the same
                     # time bit for bit, so the memoized target pose is reused.
                     (step + 1) * h,
@@ -378,11 +381,11 @@ class Simulation:
                 supplied_abs += (h / 6.0) * (abs(s1) + 2.0 * abs(s2) + 2.0 * abs(s3) + abs(s4))
                 # A sum is finite exactly when every entry is (short of overflow near 1e308).
                 if not math.isfinite(float(q.sum()) + float(dq.sum()) + float(g.homogeneous.sum())):
-                    raise DivergenceError(self._divergence_message(t + h, "the state became non-finite"))
+                    raise DivergenceError(self.divergence_message(t + h, "the state became non-finite"))
                 if bar is not None:
                     bar(step + 1)
         except STOPPING as exc:
-            status, message, error = stop_status(exc, step * h, self._divergence_message)
+            status, message, error = stop_status(exc, step * h, self.divergence_message)
         finally:
             interrupts.stop()
             if bar is not None:
@@ -391,7 +394,7 @@ class Simulation:
         result = rec.result(status, message, wall)
         return finish(result, status, message, error)
 
-    def _warn_singularity(self, rec, t: float, condition_number: float, stacklevel: int = 3) -> None:
+    def warn_singularity(self, rec, t: float, condition_number: float, stacklevel: int = 3) -> None:
         """Warn once per run (SingularityWarning, kept in the result's warnings); ``stacklevel``
         points the warning at the caller of ``run``."""
         note = (
@@ -420,10 +423,10 @@ class Simulation:
         speed = self.velocity_limit if math.isfinite(self.velocity_limit) else DEFAULT_VELOCITY_LIMIT
         return 0.5 * float(np.linalg.eigvalsh(M)[-1]) * speed**2 / self.energy_factor
 
-    def _stop(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> DivergenceError | None:
+    def stop_reason(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> DivergenceError | None:
         """The DivergenceError the state at time t calls for, or None (the checks of every loop)."""
         if not math.isfinite(V) or not math.isfinite(float(out.torque.sum())):
-            return DivergenceError(self._divergence_message(t, "the torque or the storage V became non-finite"))
+            return DivergenceError(self.divergence_message(t, "the torque or the storage V became non-finite"))
         speed = float(np.max(np.abs(dq)))
         if speed > self.velocity_limit:
             if t == 0.0:  # nothing was integrated yet: the start itself is too fast, not the step
@@ -432,13 +435,13 @@ class Simulation:
                     f"divergence limit {self.velocity_limit:g} [rad/s or m/s]; start slower (robot.dq0)"
                 )
             return DivergenceError(
-                self._divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
+                self.divergence_message(t, f"a joint speed reached {speed:.3g} (limit {self.velocity_limit:g})")
             )
-        floor = self._floor
+        floor = self.run_energy_floor
         bound = self.energy_factor * (V0 + supplied_abs) + floor
-        if self._check_energy and V > bound:
+        if self.checks_energy and V > bound:
             return DivergenceError(
-                self._divergence_message(
+                self.divergence_message(
                     t,
                     f"the storage V = {V:.3g} J ran away from V(0) = {V0:.3g} J (bound "
                     f"{self.energy_factor:g} (V(0) + supplied {supplied_abs:.3g} J) + floor {floor:.3g} J)",
@@ -446,13 +449,14 @@ class Simulation:
             )
         return None
 
-    def _check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
-        """Raise the DivergenceError of ``_stop``, if any."""
-        stop = self._stop(t, dq, V, V0, supplied_abs, out)
+    def check(self, t, dq, V, V0, supplied_abs, out: ControlOutput) -> None:
+        """Raise the DivergenceError of ``stop_reason``, if any."""
+        stop = self.stop_reason(t, dq, V, V0, supplied_abs, out)
         if stop is not None:
             raise stop
 
-    def _divergence_message(self, t: float, what: str) -> str:
+    def divergence_message(self, t: float, what: str) -> str:
+        """The message of a divergence at time t, with the advice (a smaller dt, lower gains)."""
         return (
             f"simulation diverged at t = {t:.4f} s: {what}; reduce simulation.dt (now {self.dt:g} s) "
             "or lower the gains (K_xi, K_c, K_e): stiff modes K_xi / eig(M_e) need a small step"

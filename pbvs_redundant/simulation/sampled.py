@@ -310,7 +310,7 @@ def run_sampled(sim, progress=False):
     }
     q, dq, g = sim.q0.copy(), sim.dq0.copy(), pin.SE3(sim.estimate_pose)
     cam.reset(robot.camera_pose(sim.q0) * sim.estimate_pose)
-    static = sim._static
+    static = sim.static_target
     disturbance = sim.disturbance
     zero = np.zeros(robot.nv)
     dissipated = supplied = supplied_abs = 0.0
@@ -357,7 +357,7 @@ def run_sampled(sim, progress=False):
                 V_wo = sim.motion.body_velocity(t, sim.world_object_pose)
                 supply += estimation_supply(controller.gains, g_ee, V_wo)
             rec.track(t, q, dq, out, V, V - V0 + dissipated - supplied, g_co, g, g_wc)
-            stop = sim._stop(t, dq, V, V0, supplied_abs, out)
+            stop = sim.stop_reason(t, dq, V, V0, supplied_abs, out)
             if k % sim.record_every == 0 or k == steps or stop is not None:
                 i = rec.i
                 rec.record(t, q, dq, out, V, supply, dissipated, supplied, g_co, g, g_wc)
@@ -389,7 +389,7 @@ def run_sampled(sim, progress=False):
                 dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
                 if not math.isfinite(float(q.sum()) + float(dq.sum())):
                     raise DivergenceError(
-                        sim._divergence_message(ts + h, "the state became non-finite")
+                        sim.divergence_message(ts + h, "the state became non-finite")
                     )
                 if i < n_sub - 1:  # the extrema between control instants (the next one tracks the last)
                     if walls:
@@ -404,7 +404,7 @@ def run_sampled(sim, progress=False):
             if bar is not None:
                 bar(k + 1)
     except STOPPING as exc:
-        status, message, error = stop_status(exc, k * T, sim._divergence_message)
+        status, message, error = stop_status(exc, k * T, sim.divergence_message)
     finally:
         interrupts.stop()
         if bar is not None:
