@@ -138,8 +138,10 @@ def test_where_the_compiled_loop_applies(planar, panda):
     other_plant = build_run(planar, PLANAR_Q0, optical_axis="-z", depth=0.6,
                             plant=pb.Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"]))
     assert not compiled_loop.applicable(other_plant)
-    python_objective = build_run(panda, PANDA_Q0, objective=pb.ManipulabilityObjective(panda), secondary_gain=1.0)
+    python_objective = build_run(panda, PANDA_Q0, objective=pb.CustomObjective(panda, lambda q: -q), secondary_gain=1.0)
     assert not compiled_loop.applicable(python_objective)
+    manipulability = build_run(panda, PANDA_Q0, objective=pb.ManipulabilityObjective(panda), secondary_gain=1.0)
+    assert compiled_loop.applicable(manipulability) == kernel.AVAILABLE  # the compiled step evaluates it
     refined = build_run(panda, PANDA_Q0, estimator="image", iterations=2)
     assert not compiled_loop.applicable(refined)
 

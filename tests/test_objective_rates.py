@@ -178,13 +178,13 @@ def test_null_space_acceleration_is_the_rate_of_the_null_space_velocity(robot_na
 
 @pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("robot_name", ["planar_base", "panda_arm", "chain8"])
-def test_compiled_step_leaves_the_inertia_direction_to_the_numpy_code(robot_name, request):
-    """The kernel knows 'projected' and 'paper' only: with 'inertia' both paths give the numpy step."""
+def test_compiled_step_agrees_with_the_numpy_code_in_the_inertia_direction(robot_name, request):
+    """With 'inertia' the compiled step takes the step (compute and step) and agrees with the numpy one."""
     robot = request.getfixturevalue(robot_name)
     if robot.m == 3:
         objective = pb.PostureObjective(robot, pin.neutral(robot.model)) if robot.vector_space else _objective(robot)
     else:
-        objective = pb.JointLimitObjective(robot, 0.4)  # one the kernel would evaluate itself
+        objective = pb.ManipulabilityObjective(robot)  # one the kernel evaluates itself
     ctrl, sign = _controller(robot, "dynamic", "inertia", objective)
     g_co, g_bar = pb.make_pose([0.01, 0.02, sign * 0.6]), pb.make_pose([0, 0, sign * 0.61])
     q, dq = _state(robot, 40, spread=1.5)
@@ -197,12 +197,18 @@ def test_compiled_step_leaves_the_inertia_direction_to_the_numpy_code(robot_name
         by_compute = ctrl.compute(robot.update(q2, dq), g_co, g_bar, commit=False)
         by_step = ctrl.step(q2, dq, g_co, g_bar, commit=False)
         outputs += [by_compute, by_step]
+    assert ctrl.compiled_plan is not None  # the guard that sent 'inertia' to the numpy code is gone
+    assert (ctrl._fast is not None) == (objective.compiled_form() is not None)  # else Python hands h in
+    lay = outputs[0]._layout
     for out in outputs[1:]:
-        assert np.array_equal(out.packed, outputs[0].packed, equal_nan=True)
-    ctrl.secondary_direction = "paper"  # the guard is for 'inertia' only
-    ctrl.use_kernel = True
+        for name in lay:
+            if name in ("inertia", "coriolis", "rate_pending", "jacobian_rate"):
+                continue  # stored (or left out) by the compiled step only: ``extended`` below
+            assert _close(lay.view(out.packed, name), lay.view(outputs[0].packed, name), 1e-9), name
+        assert _close(out.extended.inverse_rate, outputs[0].extended.inverse_rate, 1e-9)
+    assert not np.array_equal(outputs[2].packed, outputs[0].packed)  # the compiled step took it
+    ctrl.secondary_direction = "paper"  # another direction, another step
     ctrl.compute(robot.update(q, dq), g_co, g_bar)
-    assert ctrl.compiled_plan is not None
     assert not np.allclose(ctrl.compute(robot.update(q2, dq), g_co, g_bar).packed, outputs[0].packed)
 
 

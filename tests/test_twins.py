@@ -28,6 +28,7 @@ from pbvs_redundant.control import null_space as np_null
 from pbvs_redundant.control import visual_feedback as np_visual
 from pbvs_redundant.control.extended_space import extended_task_space
 from pbvs_redundant.se3 import error_vector, error_vector_of_matrix
+from pbvs_redundant.tasks.base import OBJECTIVE_MANIPULABILITY
 
 needs_numba = pytest.mark.skipif(not AVAILABLE, reason="numba is not installed")
 
@@ -309,7 +310,7 @@ def test_the_step_with_every_objective(robot_name, objective, request):
     _compare_steps(robot, make(), "paper")
 
 
-def _compare_steps(robot, objective, direction="projected", inertia_shaped=False):
+def _compare_steps(robot, objective, direction="projected", inertia_shaped=False, null_space="dynamic"):
     """The compiled step against the numpy one at a state next to a committed basis."""
     sign = -1.0 if robot.m == 3 else 1.0
     est = pb.ImageEstimator(pb.PinholeCamera(0.01, "-z" if sign < 0 else "+z"), SQUARE)
@@ -317,7 +318,7 @@ def _compare_steps(robot, objective, direction="projected", inertia_shaped=False
         gains = pb.Gains.create(robot.n, K_xi=20.0, K_c=PAPER_K_C, K_e=50, W_c=0.1, W_e=1.0, inertia_shaped=True)
     else:
         gains = pb.Gains.create(robot.n, K_xi=np.linspace(10, 30, robot.n), K_c=PAPER_K_C, K_e=50, W_c=0.1, W_e=1.0)
-    ctrl = pb.PassivityController(robot, gains, pb.make_pose([0, 0, sign * 0.6]), est, "dynamic", objective, 1.5,
+    ctrl = pb.PassivityController(robot, gains, pb.make_pose([0, 0, sign * 0.6]), est, null_space, objective, 1.5,
                                   secondary_direction=direction)
     first, state = _state(robot, 18)
     g_bar = pb.make_pose([0.02, -0.01, sign * 0.62], [0, 0, 0.1] if robot.m == 3 else [0.05, -0.03, 0.1])
@@ -339,6 +340,107 @@ def _compare_steps(robot, objective, direction="projected", inertia_shaped=False
     for name in ref.extended._fields:
         _close(getattr(out.extended, name), getattr(ref.extended, name), 1e-9)
     return ctrl, out
+
+
+@needs_numba
+@pytest.mark.parametrize("robot_name", ["planar", "panda", "chain9"])
+def test_manipulability_terms(robot_name, request):
+    """w, grad w and its rate (compiled/objective.py) against tasks/manipulability.py at random
+    states: the planar arm on 3 task axes, the Panda, a 3D chain with r = 3."""
+    from pbvs_redundant.tasks.manipulability import manipulability_terms
+
+    robot = request.getfixturevalue(robot_name)
+    objective = pb.ManipulabilityObjective(robot)
+    form = objective.compiled_form()
+    zero_pairs = form.data["zero_pairs"]
+    assert form.kind == OBJECTIVE_MANIPULABILITY and zero_pairs.dtype == np.int64
+    axes = np.asarray(robot.axes, dtype=np.int64)
+    for seed in range(5):
+        state = _state(robot, 40 + seed)[0]
+        w, h, h_dot = manipulability_terms(state.body_jacobian_6d, state.body_jacobian_6d_rate, robot.axes,
+                                           objective._zero_pairs)
+        h2, h_dot2 = np.full(robot.n, np.nan), np.full(robot.n, np.nan)
+        w2 = c_objective.manipulability_terms(state.body_jacobian_6d, state.body_jacobian_6d_rate, axes, zero_pairs,
+                                              h2, h_dot2)
+        assert w > 0.0 and abs(w2 - w) <= 1e-12 * max(1.0, w)
+        _close(h2, h, 1e-12)
+        _close(h_dot2, h_dot, 1e-10)
+        assert np.abs(h).max() > 1e-3 and np.abs(h_dot).max() > 1e-3
+    # At a singular J (a zero task row) both give w = 0 and zero h, h_dot.
+    J6 = state.body_jacobian_6d.copy()
+    J6[axes[-1]] = 0.0
+    h2, h_dot2 = np.full(robot.n, np.nan), np.full(robot.n, np.nan)
+    assert c_objective.manipulability_terms(J6, state.body_jacobian_6d_rate, axes, zero_pairs, h2, h_dot2) == 0.0
+    assert manipulability_terms(J6, state.body_jacobian_6d_rate, robot.axes, objective._zero_pairs)[0] == 0.0
+    assert not h2.any() and not h_dot2.any()
+
+
+@needs_numba
+@pytest.mark.parametrize("method", ["dynamic", "svd"])
+@pytest.mark.parametrize("robot_name", ["planar", "panda", "planar6", "chain9"])
+def test_inertia_direction(robot_name, method, request):
+    """D = (Z M Z^T)^-1 Z and its rate (compiled/torque.py) against control/passivity.py, on the
+    basis of either null space, r = 1 and r > 1."""
+    from pbvs_redundant.control.passivity import _inertia_direction
+
+    robot = request.getfixturevalue(robot_name)
+    first, state = _state(robot, 23)
+    previous = extended_task_space(first, robot.axes, method, None, np.inf).basis
+    ext = extended_task_space(state, robot.axes, method, previous, np.inf)
+    Z, Z_dot = np.ascontiguousarray(ext.basis), np.ascontiguousarray(ext.basis_rate)
+    D, D_dot = _inertia_direction(Z, Z_dot, state.M, state.C)
+    M, _, C = _sym(state)
+    D2, D_dot2 = c_torque.inertia_direction(Z, Z_dot, M, C)
+    _close(D2, D, 1e-11)
+    _close(D_dot2, D_dot, 1e-10)
+    assert c_torque.inertia_direction(Z, Z_dot, -np.eye(robot.n), np.zeros((robot.n, robot.n)))[0].shape == (0, robot.n)
+
+
+@needs_numba
+@pytest.mark.parametrize("method", ["dynamic", "svd"])
+@pytest.mark.parametrize("objective", ["manipulability", "posture"])
+@pytest.mark.parametrize("robot_name", ["planar", "panda", "planar6", "chain9"])
+def test_the_step_with_the_inertia_direction(robot_name, objective, method, request):
+    """The compiled step with xnd_dot = K_2nd (Z M Z^T)^-1 Z h against the numpy step, both null
+    spaces, r = 1 and r > 1; the manipulability objective evaluated by the step itself."""
+    robot = request.getfixturevalue(robot_name)
+    if objective == "manipulability":
+        obj = pb.ManipulabilityObjective(robot)
+    else:
+        obj = pb.PostureObjective(robot, robot.neutral())
+    ctrl, out = _compare_steps(robot, obj, "inertia", null_space=method)
+    assert ctrl.compiled_plan is not None and ctrl._fast is not None and not ctrl._python_objective
+    assert np.abs(out.null_space_velocity).max() > 1e-6
+
+
+@needs_numba
+@pytest.mark.parametrize("direction", ["paper", "inertia"])
+def test_the_compiled_loop_with_the_manipulability_objective(panda, chain9, direction):
+    """The manipulability objective no longer leaves the compiled loop to Python: the compiled
+    loop against the Python loop, on the Panda (r = 1) and a chain with r = 3."""
+    from helpers import PANDA_Q0
+
+    from pbvs_redundant.simulation import compiled as compiled_loop
+
+    for robot, q0 in ((panda, PANDA_Q0), (chain9, 0.4 * np.sin(np.arange(1.0, 10.0)))):
+        gains = pb.Gains.create(robot.n, K_xi=20.0, K_c=[40, 40, 40, 10, 10, 10], K_e=20.0, W_c=1.0, W_e=1.0,
+                                inertia_shaped=True)
+
+        def build(robot=robot, q0=q0, gains=gains):
+            sim = build_run(robot, q0, estimator="image", gains=gains, objective=pb.ManipulabilityObjective(robot),
+                            secondary_gain=1.0, duration=0.2, motion=pb.CircleMotion(0.05, 1.0))
+            sim.controller.secondary_direction = direction
+            return sim
+
+        fast, slow = build(), build()
+        assert compiled_loop.applicable(fast)
+        slow.compiled_loop = False
+        a, b = fast.run(), slow.run()
+        assert a.status == b.status == "complete"
+        for name in b.arrays:
+            _close(a[name], b[name], 1e-9)
+        for key, value in b.run_extrema().items():
+            _close(a.run_extrema()[key], value, 1e-7)
 
 
 # ---------------------------------------------------------------------- the layout

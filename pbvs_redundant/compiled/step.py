@@ -20,15 +20,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.adapter import DECLINED, DONE, STALE
-from ..control.layout import FINGERPRINT, FINGERPRINT_AT, FloatSlot, GivenSlot, IntSlot, OutputSlot
-from ..tasks.base import OBJECTIVE_JOINT_LIMITS, OBJECTIVE_POSTURE
+from ..control.layout import FINGERPRINT, FINGERPRINT_AT, Direction, FloatSlot, GivenSlot, IntSlot, OutputSlot
+from ..tasks.base import OBJECTIVE_JOINT_LIMITS, OBJECTIVE_MANIPULABILITY, OBJECTIVE_POSTURE
 from .estimator import estimation_error
 from .extended_space import extended_task_space
 from .jit import AVAILABLE, jit, jit_inline
 from .linalg import finite_matrix, finite_vector, mv, symmetric
 from .null_space import null_rate_times
-from .objective import joint_limits, posture
-from .torque import desired_velocity, dissipation, joint_acceleration, joint_velocities, torque
+from .objective import joint_limits, manipulability_terms, posture
+from .torque import desired_velocity, dissipation, inertia_direction, joint_acceleration, joint_velocities, torque
 from .visual_feedback import control_error_rate, control_storage, visual_feedback
 
 __all__ = ["AVAILABLE", "controller_step", "fingerprint", "part", "value"]
@@ -70,7 +70,7 @@ def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_ba
     dynamic = value(plan_i, plan_i, IntSlot.dynamic) != 0
     shaped = value(plan_i, plan_i, IntSlot.inertia_shaped) != 0
     image = value(plan_i, plan_i, IntSlot.image) != 0
-    projected = value(plan_i, plan_i, IntSlot.projected) != 0
+    direction = value(plan_i, plan_i, IntSlot.direction)
     active = value(plan_i, plan_i, IntSlot.active) != 0
     kind, limited = value(plan_i, plan_i, IntSlot.objective), value(plan_i, plan_i, IntSlot.limited)
     axes = part(plan_i, plan_i, IntSlot.axes, m)
@@ -134,6 +134,10 @@ def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_ba
             part(plan_f, plan_i, FloatSlot.limit_margin, limited), part(plan_i, plan_i, IntSlot.q_index, limited),
             part(plan_i, plan_i, IntSlot.v_index, limited), q, dq, h, h_dot,
         )
+    elif kind == OBJECTIVE_MANIPULABILITY:
+        objective = manipulability_terms(
+            J6, J6_dot, axes, part(plan_i, plan_i, IntSlot.zero_pairs, n * n).reshape((n, n)), h, h_dot
+        )
     else:
         objective = value(given, plan_i, GivenSlot.objective_value)
         h[:] = part(given, plan_i, GivenSlot.gradient, n)
@@ -146,13 +150,17 @@ def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_ba
     secondary = active and r > 0
     if not secondary:
         D, D_dot = np.empty((0, n)), np.empty((0, n))
-    elif projected:
+    elif direction == Direction.projected:
         D, D_dot = Z, Z_dot
+    elif direction == Direction.inertia:
+        D, D_dot = inertia_direction(Z, Z_dot, Ms, C)
+        if D.shape[0] == 0:
+            return DECLINED
     else:
         D, D_dot = J_n, J_n_dot
     desired_velocity(part(plan_f, plan_i, FloatSlot.control_map, 6 * m).reshape((m, 6)), e_c, e_c_dot, D, D_dot,
                      h, h_dot, k2, xed, xed_dot)
-    if secondary and lazy and not projected:  # add J_n_dot h, not in the zero rows of J_n_dot
+    if secondary and lazy and direction == Direction.paper:  # add J_n_dot h, not in the zero rows of J_n_dot
         Jn_dot_h = null_rate_times(LA, Z, Z_dot, ZM, Ms, M_dot, h, mv(J_n, h))
         for i in range(r):
             xed_dot[m + i] += k2 * Jn_dot_h[i]

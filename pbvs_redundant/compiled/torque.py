@@ -1,13 +1,37 @@
-"""Twin of the torque in ``PassivityController.compute``: x_ed_dot of (17)-(18), q_d_dot and its
-rate through (16), the torque of (23) mapped to the joints by (20), and the dissipation (32)."""
+"""Twin of the torque in ``PassivityController.compute``: x_ed_dot of (17)-(18) (with the
+``inertia`` direction), q_d_dot and its rate through (16), the torque of (23) mapped to the
+joints by (20), and the dissipation (32)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .jit import jit_inline
+from .jit import jit, jit_inline
+from .linalg import cho_solve, cholesky, mm, mmt
 
-__all__ = ["desired_velocity", "dissipation", "joint_acceleration", "joint_velocities", "torque"]
+__all__ = ["desired_velocity", "dissipation", "inertia_direction", "joint_acceleration", "joint_velocities", "torque"]
+
+
+@jit
+def inertia_direction(Z, Z_dot, M, C):
+    """Twin of ``control.passivity._inertia_direction``: (D, D_dot) (r, n) of D = A^-1 Z, A = Z M Z^T,
+    D_dot = A^-1 (Z_dot - A_dot D), A_dot = Z_dot M Z^T + Z M Z_dot^T + Z M_dot Z^T, M_dot = C + C^T;
+    M symmetric (full). Empty arrays when A is not positive definite."""
+    r, n = Z.shape
+    ZM = mm(Z, M)
+    L = cholesky(mmt(ZM, Z))
+    if L.shape[0] == 0:
+        return np.empty((0, n)), np.empty((0, n))
+    M_dot = C + C.T
+    A_dot = mmt(Z_dot, ZM)
+    for i in range(r):
+        for j in range(i, r):
+            x = A_dot[i, j] + A_dot[j, i]
+            A_dot[i, j] = x
+            A_dot[j, i] = x
+    A_dot += mmt(mm(Z, M_dot), Z)
+    D = cho_solve(L, Z)
+    return D, cho_solve(L, Z_dot - mm(A_dot, D))
 
 
 @jit_inline

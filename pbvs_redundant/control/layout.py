@@ -12,7 +12,8 @@ Four arrays cross the border between the numpy code and the compiled code:
   estimator, h, dh/dt and H of an objective the compiled code does not evaluate).
 
 Each is a ``Layout``: name -> ``Slot(start, stop, shape)`` for given sizes (n joints, m task
-axes, r = n - m, k feature points, l limited joints, p posture entries). The compiled code
+axes, r = n - m, k feature points, l limited joints, p posture entries, c = n or 0 columns
+of the manipulability objective's zero pairs). The compiled code
 reads no offset of its own: it reads the directory, at the positions the slot enums below
 name (``OutputSlot.torque`` ...). The enums are fixed when this module is imported, the
 starts when a layout is built; so a field added to a layout (anywhere, even in a test) moves
@@ -43,6 +44,7 @@ __all__ = [
     "OUTPUT_TAILS",
     "PLAN_FLOAT_FIELDS",
     "PLAN_INT_FIELDS",
+    "Direction",
     "Field",
     "FloatSlot",
     "GivenSlot",
@@ -62,7 +64,7 @@ class Field(NamedTuple):
 
     Attributes:
         name: Its name (the attribute of ``ControlOutput``, the key of the layout).
-        shape: Its shape, each entry a number or a size name ("n", "m", "r", "k", "l", "p");
+        shape: Its shape, each entry a number or a size name ("n", "m", "r", "k", "l", "p", "c");
             () for a float.
         fill: What ``Layout.pack`` stores when no value is given (None: a value is required).
     """
@@ -236,13 +238,14 @@ PLAN_INT_FIELDS = (
     Field("dynamic"),  # J_n = (Z M Z^T)^-1 Z M (else Z)
     Field("inertia_shaped"),  # K_xi acts through M (one scalar gain)
     Field("image"),  # e_e from the linearized image estimate (else given)
-    Field("projected"),  # xnd_dot = K_2nd Z h (else K_2nd J_n h)
+    Field("direction"),  # how h enters xnd_dot (``Direction``)
     Field("active"),  # a secondary objective acts
     Field("objective"),  # the objective's kind (tasks.OBJECTIVE_*)
     Field("limited"),  # l, the number of limited joints
     Field("axes", ("m",)),  # the task axes in [vx, vy, vz, wx, wy, wz]
     Field("q_index", ("l",)),  # the limited joints' entries in q
     Field("v_index", ("l",)),  # and in dq
+    Field("zero_pairs", ("c", "c")),  # the manipulability objective: 1 where d J_j / d q_k = 0 (c = n, else 0)
 )
 #: What Python hands in: e_e (another estimator), and h, dh/dt, H of another objective.
 GIVEN_FIELDS = (
@@ -251,6 +254,15 @@ GIVEN_FIELDS = (
     Field("gradient_rate", ("n",), fill=0.0),
     Field("objective_value", (), fill=math.nan),
 )
+
+
+class Direction(IntEnum):
+    """The ``direction`` of the int plan, ``PassivityController.secondary_direction``: xnd_dot =
+    K_2nd Z h (projected), K_2nd J_n h (paper) or K_2nd (Z M Z^T)^-1 Z h (inertia)."""
+
+    projected = 0
+    paper = 1
+    inertia = 2
 
 
 def _slots(name: str, fields, start: int) -> type[IntEnum]:
@@ -267,7 +279,8 @@ GivenSlot = _slots("GivenSlot", [f.name for f in GIVEN_FIELDS], max(IntSlot) + 1
 DIRECTORY_SIZE = max(GivenSlot) + 1
 #: Of the enums' names and positions: compiled code compares it with the one it was compiled with.
 FINGERPRINT = zlib.crc32(
-    "|".join(f"{e.__name__}.{s.name}={int(s)}" for e in (OutputSlot, FloatSlot, IntSlot, GivenSlot) for s in e).encode()
+    "|".join(f"{e.__name__}.{s.name}={int(s)}" for e in (OutputSlot, FloatSlot, IntSlot, GivenSlot, Direction)
+             for s in e).encode()
 )
 
 
@@ -284,10 +297,10 @@ def directory(output: Layout, floats: Layout | None = None, ints: Layout | None 
     return out
 
 
-def plan_layouts(n: int, m: int, k: int, l: int, p: int) -> tuple[Layout, Layout]:
-    """(float plan, int plan) for n joints, m task axes, k feature points, l limited joints and
-    a posture of p entries."""
-    sizes = {"n": n, "m": m, "r": n - m, "k": k, "l": l, "p": p, "d": DIRECTORY_SIZE}
+def plan_layouts(n: int, m: int, k: int, l: int, p: int, c: int = 0) -> tuple[Layout, Layout]:
+    """(float plan, int plan) for n joints, m task axes, k feature points, l limited joints,
+    a posture of p entries and c columns of zero pairs (the manipulability objective)."""
+    sizes = {"n": n, "m": m, "r": n - m, "k": k, "l": l, "p": p, "c": c, "d": DIRECTORY_SIZE}
     return Layout(PLAN_FLOAT_FIELDS, sizes), Layout(PLAN_INT_FIELDS, sizes)
 
 

@@ -17,7 +17,7 @@ from . import adapter
 from .adapter import DONE, STALE
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
-from .layout import Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts
+from .layout import Direction, Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts
 from .null_space import NULL_SPACE_METHODS, solve_spd
 from .output import ControlOutput
 from .visual_feedback import control_storage, estimation_storage, estimation_supply, visual_feedback
@@ -191,8 +191,7 @@ class PassivityController:
             (on the paper's Sim. I start it is negative). ``"inertia"``: xnd_dot =
             K_2nd (Z M Z^T)^-1 Z h, the contribution K_2nd (Z h)^T (Z M Z^T)^-1 (Z h) >= 0:
             the null-space force Z h of the torque h through the null-space inertia
-            Z M Z^T that the ``dynamic`` J_n decouples. Its compiled twin does not exist yet:
-            with it the numpy code takes every step. See docs/null_space_directions.md.
+            Z M Z^T that the ``dynamic`` J_n decouples. See docs/null_space_directions.md.
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
     """
 
@@ -284,7 +283,10 @@ class PassivityController:
         #: An objective the kernel cannot evaluate: Python evaluates it and hands in H (h, dh/dt).
         self._python_objective = objective is not None and kind == OBJECTIVE_GIVEN
         n, m = robot.n, robot.m
-        floats, ints = plan_layouts(n, m, len(P_h), len(q_index), len(data.get("posture", ())))
+        floats, ints = plan_layouts(n, m, len(P_h), len(q_index), len(data.get("posture", ())),
+                                    len(data.get("zero_pairs", ())))
+        int_data = {name: value for name, value in data.items() if name in ints}
+        data = {name: value for name, value in data.items() if name not in int_data}
         output, given = output_layout(n, m), given_layout(n)
         w_pc, w_rc = (float(x) for x in gains.control_weight)
         plan_f = floats.pack({
@@ -298,8 +300,9 @@ class PassivityController:
         plan_i = ints.pack({
             "directory": directory(output, floats, ints, given), "n": n, "m": m, "k": len(P_h),
             "dynamic": self.null_space == "dynamic", "inertia_shaped": gains.inertia_shaped, "image": image,
-            "projected": self.secondary_direction == "projected", "active": self._active, "objective": kind,
-            "limited": len(q_index), "axes": axes, "q_index": q_index, "v_index": v_index,
+            "direction": Direction[self.secondary_direction], "active": self._active, "objective": kind,
+            "limited": len(q_index), "axes": axes, "q_index": q_index, "v_index": v_index, "zero_pairs": (),
+            **int_data,
         }, dtype=np.int64)
         given_values = given.pack({})
         self._given_error = given.view(given_values, "estimation_error")
@@ -308,8 +311,6 @@ class PassivityController:
         self._given_value_at = given["objective_value"].start
         self._no_features = np.zeros((0, 2))
         compiled = adapter.compiled_step() if self.use_kernel else None
-        if self._active and self.secondary_direction == "inertia":
-            compiled = None  # no compiled twin of this direction yet: the numpy code takes every step
         # A field of the output the compiled code has no slot for is not written by it: it
         # starts at its fill, and without one the numpy code takes every step.
         unknown = [field for field in output.fields if field.name not in OutputSlot.__members__]

@@ -10,16 +10,17 @@ from ..robot import Robot, RobotState
 
 #: Kinds of objective the compiled step evaluates itself; any other is evaluated in Python and
 #: handed in (``OBJECTIVE_GIVEN``).
-OBJECTIVE_GIVEN, OBJECTIVE_POSTURE, OBJECTIVE_JOINT_LIMITS = 0, 2, 3
+OBJECTIVE_GIVEN, OBJECTIVE_POSTURE, OBJECTIVE_JOINT_LIMITS, OBJECTIVE_MANIPULABILITY = 0, 2, 3, 4
 
 
 class CompiledForm(NamedTuple):
     """What the compiled step needs to evaluate an objective itself.
 
     Attributes:
-        kind: ``OBJECTIVE_POSTURE`` or ``OBJECTIVE_JOINT_LIMITS``.
-        data: Its constants by name, fields of the float plan (control/layout.py):
-            ``posture`` (q_ref), or ``limit_lower``, ``limit_upper``, ``limit_margin``.
+        kind: ``OBJECTIVE_POSTURE``, ``OBJECTIVE_JOINT_LIMITS`` or ``OBJECTIVE_MANIPULABILITY``.
+        data: Its constants by name, fields of the float or the int plan (control/layout.py):
+            ``posture`` (q_ref), or ``limit_lower``, ``limit_upper``, ``limit_margin``, or
+            ``zero_pairs`` (n, n).
         q_index: Entries of q it reads (limited joints) (l,).
         v_index: The same joints' entries of dq and h (l,).
     """

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..robot import Robot, RobotState
-from .base import SecondaryObjective
+from .base import OBJECTIVE_MANIPULABILITY, CompiledForm, SecondaryObjective
 
 
 def manipulability(J: np.ndarray) -> float:
@@ -133,3 +133,7 @@ class ManipulabilityObjective(SecondaryObjective):
         return manipulability_terms(
             state.body_jacobian_6d, state.body_jacobian_6d_rate, self.robot.axes, self._zero_pairs
         )
+
+    def compiled_form(self):
+        """The compiled step evaluates ``manipulability_terms`` itself (compiled/objective.py)."""
+        return CompiledForm(OBJECTIVE_MANIPULABILITY, {"zero_pairs": self._zero_pairs.astype(np.int64)})
