@@ -35,6 +35,9 @@ CODES = {"ok": OK, "declined": DECLINED, "last": LAST, "bad_value": BAD_VALUE, "
          "runaway": RUNAWAY, "non_finite": NON_FINITE}
 
 #: Float settings of a run (sim_f).
+#: Columns of a row of the target table (one row per stage time): the target's pose H_wo
+#: (16, row-major), its body velocity V_wo (6), then the joint torque disturbance tau_d (n).
+TABLE_POSE, TABLE_VELOCITY, TABLE_DISTURBANCE = 0, 16, 22
 SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy", "static", "disturbance",
          "energy_floor")
 _H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST, _EFLOOR = range(9)
@@ -222,9 +225,9 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     given = work[o[13] : o[13] + sim_i[_G]]
     packed = work[o[14] : o[14] + sim_i[_P]]
     row = 2 * step + (0 if which == 0 else (2 if which == 3 else 1)) - sim_i[_ROW0]
-    H_wo = table[row, 0:16].reshape((4, 4))
-    V_wo = table[row, 16:22]
-    tau_d = table[row, 22 : 22 + n]
+    H_wo = table[row, TABLE_POSE : TABLE_POSE + 16].reshape((4, 4))
+    V_wo = table[row, TABLE_VELOCITY : TABLE_VELOCITY + 6]
+    tau_d = table[row, TABLE_DISTURBANCE : TABLE_DISTURBANCE + n]
     H_wc = np.empty((4, 4))
     for i in range(3):
         for j in range(3):

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from ..compiled.loop import TABLE_DISTURBANCE, TABLE_POSE, TABLE_VELOCITY
 from ..control.passivity import ControlOutput, PassivityController
 from ..exceptions import DivergenceError
 from .stops import STOPPING, deferred_interrupts, finish, stop_status
@@ -44,9 +45,9 @@ def _table(sim, first_step: int, steps: int) -> np.ndarray:
     t[0::2] = k * h
     t[1::2] = k * h + 0.5 * h  # the Python loop's t + 0.5 h, bit for bit
     H, V = sim.motion.poses_and_velocities(t, sim.world_object_pose)
-    table = np.zeros((len(t), 22 + n))
-    table[:, :16] = H.reshape(len(t), 16)
-    table[:, 16:22] = V
+    table = np.zeros((len(t), TABLE_DISTURBANCE + n))
+    table[:, TABLE_POSE : TABLE_POSE + 16] = H.reshape(len(t), 16)
+    table[:, TABLE_VELOCITY : TABLE_VELOCITY + 6] = V
     return table  # tau_d is filled step by step (_disturb): the user's function runs when its time comes
 
 
@@ -58,7 +59,7 @@ def _disturb(sim, table, row0: int, step: int) -> None:
     for t, offset in times:
         row = 2 * step + offset - row0
         if row < len(table):
-            table[row, 22:] = np.asarray(sim.disturbance(t), float)
+            table[row, TABLE_DISTURBANCE:] = np.asarray(sim.disturbance(t), float)
 
 
 def run_compiled(sim, rec, bar):
@@ -138,7 +139,7 @@ def run_compiled(sim, rec, bar):
                 ints[ROW0] = 2 * step
                 table_end = 2 * step + len(table)
                 if disturbed and step > 0:  # this step's start was filled with the previous chunk
-                    table[0, 22:] = np.asarray(sim.disturbance(step * h), float)
+                    table[0, TABLE_DISTURBANCE:] = np.asarray(sim.disturbance(step * h), float)
             if disturbed and step < steps:
                 _disturb(sim, table, int(ints[ROW0]), step)
             for which in range(4):
