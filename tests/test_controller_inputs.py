@@ -120,3 +120,20 @@ def test_the_kinematic_baseline_checks_too(planar):
     features[0, 0] = np.nan
     with pytest.raises(NonFiniteError, match="measurement"):
         controller.step(Q0, np.zeros(4), features, g)
+
+
+@pytest.mark.parametrize(
+    "setting, bad, expected",
+    [
+        ("secondary_direction", "x", "secondary_direction 'x' is not one of"),
+        ("null_space", "foo", "null_space 'foo' is not one of"),
+        ("secondary_gain", -1.0, "K_2nd must be a finite number >= 0, got -1.0"),
+    ],
+)
+def test_a_setting_assigned_after_construction_is_checked(ready, setting, bad, expected):
+    # Assigning a setting re-prepares the constants at the next step; an invalid value is the
+    # constructor's ModelError there, not a KeyError nor a silent other law.
+    controller, features, g_bar, dq = ready
+    setattr(controller, setting, bad)
+    with pytest.raises(pb.ModelError, match=expected):
+        controller.step(Q0, dq, features, g_bar)

@@ -157,6 +157,25 @@ def step_by_update(controller, q, dq, measurement, object_pose_estimate: pin.SE3
     return controller.compute(state, measurement, object_pose_estimate, commit)
 
 
+def _checked_settings(robot: Robot, gains: Gains, null_space, secondary_direction, secondary_gain) -> float:
+    """K_2nd as a float, or ModelError naming the setting that is not valid and what would be."""
+    if null_space not in NULL_SPACE_METHODS:
+        raise ModelError(f"null_space {null_space!r} is not one of {list(NULL_SPACE_METHODS)}")
+    if gains.velocity.shape != (robot.n,):
+        raise ModelError(f"K_xi has {gains.velocity.size} entries for an arm with {robot.n} joints")
+    if secondary_direction not in SECONDARY_DIRECTIONS:
+        raise ModelError(
+            f"secondary_direction {secondary_direction!r} is not one of {list(SECONDARY_DIRECTIONS)}"
+        )
+    try:
+        gain = float(secondary_gain)
+    except (TypeError, ValueError):
+        raise ModelError(f"secondary gain K_2nd must be a finite number >= 0, got {secondary_gain!r}") from None
+    if not np.isfinite(gain) or gain < 0:
+        raise ModelError(f"secondary gain K_2nd must be a finite number >= 0, got {gain}")
+    return gain
+
+
 def _inertia_direction(Z: np.ndarray, Z_dot: np.ndarray, M: np.ndarray, C: np.ndarray):
     """D = (Z M Z^T)^-1 Z (r, n) and its rate D_dot = A^-1 (Z_dot - A_dot D), A = Z M Z^T,
     A_dot = Z_dot M Z^T + Z M_dot Z^T + Z M Z_dot^T with M_dot = C + C^T."""
@@ -220,17 +239,7 @@ class PassivityController:
         condition_limit: float = DEFAULT_CONDITION_LIMIT,
         secondary_direction: str = "projected",
     ):
-        if null_space not in NULL_SPACE_METHODS:
-            raise ModelError(f"null_space {null_space!r} is not one of {list(NULL_SPACE_METHODS)}")
-        if gains.velocity.shape != (robot.n,):
-            raise ModelError(f"K_xi has {gains.velocity.size} entries for an arm with {robot.n} joints")
-        if secondary_direction not in SECONDARY_DIRECTIONS:
-            raise ModelError(
-                f"secondary_direction {secondary_direction!r} is not one of {list(SECONDARY_DIRECTIONS)}"
-            )
-        secondary_gain = float(secondary_gain)
-        if not np.isfinite(secondary_gain) or secondary_gain < 0:
-            raise ModelError(f"secondary gain K_2nd must be a finite number >= 0, got {secondary_gain}")
+        secondary_gain = _checked_settings(robot, gains, null_space, secondary_direction, secondary_gain)
         self.robot = robot
         self.secondary_direction = secondary_direction
         self.gains = gains
@@ -252,6 +261,8 @@ class PassivityController:
     def _prepare(self) -> None:
         """Constants of the law for the current settings (redone after any of them is set)."""
         gains, robot = self.gains, self.robot
+        # A setting assigned after construction is checked here, as the constructor checks it.
+        _checked_settings(robot, gains, self.null_space, self.secondary_direction, self.secondary_gain)
         axes = robot.axes
         d_inv = self.reference_pose.inverse()
         Ad_T = d_inv.action.T
