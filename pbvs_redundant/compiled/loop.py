@@ -1,13 +1,13 @@
 """The continuous-mode closed loop compiled: one call per RK4 stage, after the Pinocchio pass.
 
-``Simulation.run`` uses it (through ``compiled_loop.run_compiled``) when the controller's
+``Simulation.run`` uses it (through ``simulation.compiled.run_compiled``) when the controller's
 step is compiled end to end and the plant is the controller's own model on vector-space
 joints. A stage then costs the robot's Pinocchio pass and one call of ``stage``, which:
 measures the target from the camera (image features or the true g_co), runs the controller
 step of ``step.controller_step``, the plant M^-1 (tau + tau_d - C dq - N), the storage and supply
 terms of (27), and advances the RK4 / RKMK4 scheme of ``Simulation.run`` (same stages, same
 order of operations, exp and dexp^-1 of SE(3) in closed form and by series). A stage the
-controller kernel declines is evaluated by ``Simulation._evaluate`` in Python and handed to
+controller kernel declines is evaluated by ``Simulation.evaluate`` in Python and handed to
 ``absorb``, the bookkeeping half. tests/test_compiled_loop.py checks both loops agree.
 """
 
@@ -34,10 +34,10 @@ OK, DECLINED, LAST, BAD_VALUE, TOO_FAST, RUNAWAY, NON_FINITE = range(7)
 CODES = {"ok": OK, "declined": DECLINED, "last": LAST, "bad_value": BAD_VALUE, "too_fast": TOO_FAST,
          "runaway": RUNAWAY, "non_finite": NON_FINITE}
 
-#: Float settings of a run (sim_f).
 #: Columns of a row of the target table (one row per stage time): the target's pose H_wo
 #: (16, row-major), its body velocity V_wo (6), then the joint torque disturbance tau_d (n).
 TABLE_POSE, TABLE_VELOCITY, TABLE_DISTURBANCE = 0, 16, 22
+#: Float settings of a run (sim_f).
 SIM_F = ("h", "w_pe", "w_re", "velocity_limit", "energy_factor", "check_energy", "static", "disturbance",
          "energy_floor")
 _H, _W_PE, _W_RE, _VLIM, _EFAC, _CHECK_E, _STATIC, _DIST, _EFLOOR = range(9)
@@ -218,12 +218,12 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
     sim_i, plan_i = ints[: len(SIM_I)], ints[len(SIM_I) :]
     n, m = sim_i[_N], sim_i[_M]
     r = n - m
-    o = _offsets(n, m, sim_i[_P], sim_i[_G], sim_i[_NLIM])
-    o_qs, o_dqs, o_Hs = o[3], o[4], o[5]
-    Zp = work[o[11] : o[11] + r * n].reshape((r, n))
-    svd_start = work[o[12] : o[12] + m * m].reshape((m, m))
-    given = work[o[13] : o[13] + sim_i[_G]]
-    packed = work[o[14] : o[14] + sim_i[_P]]
+    (_, _, _, o_qs, o_dqs, o_Hs, _, _, _, _, _, o_b, o_svd, o_g, o_p, _, _, _,
+     _) = _offsets(n, m, sim_i[_P], sim_i[_G], sim_i[_NLIM])
+    Zp = work[o_b : o_b + r * n].reshape((r, n))
+    svd_start = work[o_svd : o_svd + m * m].reshape((m, m))
+    given = work[o_g : o_g + sim_i[_G]]
+    packed = work[o_p : o_p + sim_i[_P]]
     row = 2 * step + (0 if which == 0 else (2 if which == 3 else 1)) - sim_i[_ROW0]
     H_wo = table[row, TABLE_POSE : TABLE_POSE + 16].reshape((4, 4))
     V_wo = table[row, TABLE_VELOCITY : TABLE_VELOCITY + 6]
@@ -278,7 +278,7 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
 
 @jit
 def _stop_code(V, tau, dq, sc, sim_f, n):
-    """The checks of Simulation._check at a step's first stage: OK or the stop's code."""
+    """The checks of Simulation.stop_reason at a step's first stage: OK or the stop's code."""
     finite = math.isfinite(V)
     for i in range(n):
         finite = finite and math.isfinite(tau[i])
@@ -339,7 +339,7 @@ def absorb(which, step, ddq, V, supply, H_co, H_wc, floats, ints, work, rows):
         track_state(ext, q, dq, work[o_l : o_l + 3 * nlim].reshape((nlim, 3)))
         track_output(ext, step * h, packed, plan_i, n, H_co, H, work[o_d : o_d + 16].reshape((4, 4)), V,
                      V - sc[_S_V0] + sc[_S_DISSIPATED] - sc[_S_SUPPLIED])
-        # The checks of Simulation._check; a stop is recorded whatever record_every says.
+        # The checks of Simulation.stop_reason; a stop is recorded whatever record_every says.
         code = _stop_code(V, part(packed, plan_i, OutputSlot.torque, n), dq, sc, sim_f, n)
         every = sim_i[_EVERY]
         if step % every == 0 or step == sim_i[_STEPS] or code != OK:

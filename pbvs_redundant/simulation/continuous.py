@@ -72,7 +72,7 @@ class Simulation:
             runaway-energy test applies only to a passive law in the continuous mode.
         mode: ``"continuous"`` (the law at every RK4 stage) or ``"sampled"`` (the law every
             ``control_period`` with zero-order hold, a camera at ``camera_rate``; see
-            ``sampling.py``).
+            ``simulation/sampled.py``).
         control_period: Sampled mode: the control period [s], a whole multiple of dt
             (default dt).
         camera_rate: Sampled mode: images per second [Hz] (default one per control period).
@@ -164,7 +164,7 @@ class Simulation:
         self._target_key, self._target_memo = None, {}
         self._g_wo = self._g_co = self.last_camera_pose = None
         self._fast_plant = None  # set at the start of each run (the controller's use_kernel may change)
-        #: Integrate with the compiled loop where it applies (compiled_loop.py); False: the Python loop.
+        #: Integrate with the compiled loop where it applies (simulation/compiled.py); False: the Python loop.
         self.compiled_loop = True
         self.run_energy_floor = 0.0  # energy_floor(), set at the start of each run
 

@@ -1,6 +1,6 @@
 """How a run ends early: the status it records and the exception that carries its prefix.
 
-Shared by the continuous loop (simulation.py) and the sampled-data loop (sampling.py).
+Shared by the continuous loop (continuous.py) and the sampled-data loop (sampled.py).
 """
 
 from __future__ import annotations
