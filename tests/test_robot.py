@@ -111,6 +111,13 @@ def test_bad_configurations_raise_state_error(planar):
         planar.check_configuration([0.0, np.nan, 0.0, 0.0])
     with pytest.raises(pb.StateError, match="dq must have 4 entries"):
         planar.check_velocity(np.zeros(5))
+    # Entries that are not numbers are the same StateError, naming the input (not numpy's ValueError).
+    with pytest.raises(pb.StateError, match=r"q must be 4 numbers, got \[0.0, 'x', 0.0, 0.0\]"):
+        planar.check_configuration([0.0, "x", 0.0, 0.0])
+    with pytest.raises(pb.StateError, match="dq must be 4 numbers, got 'abc'"):
+        planar.check_velocity("abc")
+    with pytest.raises(pb.StateError, match="^dq must be 4 numbers"):
+        planar.check_velocity(object())
 
 
 def test_planar_urdf_matches_paper_parameters(planar):

@@ -270,7 +270,7 @@ class Robot:
         For arms whose joints all have one degree of freedom, joint angles (length nv) are
         also accepted and mapped onto continuous joints' (cos, sin) coordinates.
         """
-        q = np.asarray(q, dtype=float).reshape(-1)
+        q = _float_vector(q, name, f"{self.nq} numbers")
         if q.shape == (self.nv,) and self.nq != self.nv:
             q = self.configuration_from_angles(q)
         if q.shape != (self.nq,):
@@ -320,7 +320,7 @@ class Robot:
 
     def check_velocity(self, dq, name: str = "dq") -> np.ndarray:
         """dq as a float array of length nv, or a clear StateError."""
-        dq = np.asarray(dq, dtype=float).reshape(-1)
+        dq = _float_vector(dq, name, f"{self.nv} numbers")
         if dq.shape != (self.nv,):
             raise StateError(f"{name} must have {self.nv} entries for {self.name}, got {dq.size}")
         if not np.all(np.isfinite(dq)):
@@ -514,6 +514,14 @@ def _crba_fills_both_triangles(model: pin.Model) -> bool:
     pin.crba(model, data, q)
     M = data.M
     return bool(np.all(np.isfinite(M)) and np.array_equal(M, M.T))
+
+
+def _float_vector(value, name: str, expected: str) -> np.ndarray:
+    """``value`` as a flat float array, or StateError naming it and what was expected."""
+    try:
+        return np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise StateError(f"{name} must be {expected}, got {value!r}") from None
 
 
 def _check_axes(task_axes) -> tuple[str, ...]:
