@@ -191,7 +191,7 @@ def make_case(kind: str, null_space: str = "dynamic", n: int | None = None, robo
 def step(case: Case):
     """One optimized controller step: (q, dq, features, g_bar) -> ControlOutput (tau, u_e, ...).
 
-    Compiled (kernel.py) when numba is installed and ``case.controller.use_kernel`` is True.
+    Compiled (compiled/step.py) when numba is installed and ``case.controller.use_kernel`` is True.
     """
     return case.controller.step(case.q, case.dq, case.features, case.estimate)
 
@@ -649,7 +649,8 @@ def markdown(results: dict) -> str:
         "",
         "## Simulation speed (RK4, controller at every stage, every step recorded)",
         "",
-        "loop: `compiled` is the closed loop of `compiled_loop.py` (per RK4 stage the Pinocchio pass "
+        "loop: `compiled` is the closed loop of `simulation/compiled.py` and `compiled/loop.py` "
+        "(per RK4 stage the Pinocchio pass "
         "and one compiled call); `python` is the reference loop of `Simulation.run`, with the "
         "compiled controller step or with the numpy code. Each run follows a 0.05 s warm-up of the "
         "same set-up in the same process.",

@@ -40,11 +40,11 @@ the first error is a ``ConfigError`` naming the sweep entry and the config key p
 Each run is identified by a short hash of its resolved config (``name`` and
 ``description`` excluded) and of the bytes of the files it points to (the URDF), and
 written to ``DIR/<label>-<hash>/`` exactly as ``pbvs-redundant run`` writes its folder
-(``output.write_run``). Workers write the run into a private temporary folder and send
+(``folders.write_run``). Workers write the run into a private temporary folder and send
 its files back; only the batch process writes into DIR, through
-``output.atomic_directory``, so a folder under its final name is always complete,
-whatever is interrupted or killed. Rerunning the batch skips every run whose folder
-holds ``metrics.json`` and ``result.json`` (runs that diverged included: they are
+``folders.atomic_directory``, so a folder under its final name is always complete,
+whatever is interrupted or killed. Rerunning the batch skips every run whose folder is
+intact (``FINISHED_MARKERS`` there and readable; runs that diverged included: they are
 deterministic outcomes), and redoes the others. A run that raises (a bug, a lost worker)
 is recorded in ``summary.csv`` with its error and no folder, and is retried on resume.
 """

@@ -42,7 +42,7 @@ class RunOutcome:
 def execute_run(config: ExperimentConfig | Mapping, figures: bool = True) -> RunOutcome:
     """Build, run and write one experiment in a temporary folder; return its files.
 
-    The folder is what ``pbvs-redundant run`` writes (``output.write_run``). Runs that
+    The folder is what ``pbvs-redundant run`` writes (``folders.write_run``). Runs that
     stop early keep their recorded prefix; any other exception becomes ``error``.
     """
     try:
