@@ -66,3 +66,12 @@ def test_bad_camera_and_views():
         cam.check_view(pb.make_pose([0, 0, -0.5]), np.array(SQUARE))
     with pytest.raises(pb.CameraError, match="outside the image"):
         cam.check_view(pb.make_pose([0.5, 0, 0.5]), np.array(SQUARE))
+
+
+def test_feature_points_are_public_for_the_compiled_plan():
+    # PassivityController packs the points (homogeneous, -[p]x) into the compiled plan through
+    # this property, not the estimator's private attribute.
+    est = pb.ImageEstimator(pb.PinholeCamera(0.01), SQUARE)
+    pts = est.feature_points
+    np.testing.assert_array_equal(pts.homogeneous[:, :3], est.points)
+    assert pts.minus_skew.shape == (len(SQUARE), 3, 3)

@@ -40,6 +40,11 @@ class ImageEstimator:
         # [J_f | residual] (2k, 7): one product gives J_f^T J_f and J_f^T residual.
         self._augmented = np.empty((2 * self._features.k, 7))
 
+    @property
+    def feature_points(self) -> FeaturePoints:
+        """The feature points with what the image Jacobian reads of them (homogeneous, -[p]x)."""
+        return self._features
+
     def measure(self, cMo: pin.SE3) -> np.ndarray:
         """The image features (k, 2) the camera sees for the true pose g_co."""
         H = cMo.homogeneous

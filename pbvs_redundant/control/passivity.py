@@ -281,7 +281,7 @@ class PassivityController:
         est = self.estimator
         image = isinstance(est, ImageEstimator) and est.iterations == 0
         if image:
-            pts = est._features
+            pts = est.feature_points
             P_h, minus_skew = pts.homogeneous, pts.minus_skew
             lam, sign = est.camera.focal_length, est.camera.sign
         else:
