@@ -94,3 +94,18 @@ def test_servo_gains_follow_the_joint_inertias(planar):
     )
     M = planar.update(q0, np.zeros(4)).M
     np.testing.assert_allclose(ctrl.servo_gain, [10, 20, 30, 40] * np.diag(M))
+
+
+@pytest.mark.parametrize("servo_gain", [[10, 20, 30], "abc", -1.0])
+def test_a_bad_servo_gain_is_a_model_error(planar, servo_gain):
+    # Neither 1 nor n numbers, or not numbers at all: the package's error with the value, not
+    # numpy's broadcast ValueError.
+    with pytest.raises(pb.ModelError, match=r"servo gain K_d must be a positive number or 4 positive numbers"):
+        KinematicController(
+            planar,
+            pb.Gains.create(planar.n),
+            pb.make_pose([0, 0, -0.81]),
+            pb.ImageEstimator(pb.PinholeCamera(0.01, "-z"), SQUARE),
+            servo_gain,
+            np.array([0.35, 0.52, 0.35, 0.0]),
+        )

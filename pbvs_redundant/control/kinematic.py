@@ -77,8 +77,11 @@ class KinematicController:
         secondary_gain: float = 0.0,
         condition_limit: float = DEFAULT_CONDITION_LIMIT,
     ):
-        k = np.broadcast_to(np.asarray(servo_gain, dtype=float).reshape(-1), (robot.n,))
-        if k.shape != (robot.n,) or not np.all(np.isfinite(k)) or np.any(k <= 0):
+        try:
+            k = np.broadcast_to(np.asarray(servo_gain, dtype=float).reshape(-1), (robot.n,))
+        except (TypeError, ValueError):  # not numbers, or neither 1 nor n of them
+            k = np.full(robot.n, np.nan)
+        if not np.all(np.isfinite(k)) or np.any(k <= 0):
             raise ModelError(
                 f"servo gain K_d must be a positive number or {robot.n} positive numbers [1/s], "
                 f"got {np.asarray(servo_gain).tolist()}"
