@@ -201,9 +201,11 @@ def _add_validate(sub) -> None:
     p = sub.add_parser(
         "validate",
         help="check an experiment file without running it",
-        description="Validate CONFIG and build every object of the run, without running it.",
+        description="Validate CONFIG and build every object of the run, without running it. "
+        "A sweep file (configs/sweep_*.yaml) is expanded and every run's config validated, "
+        "as batch does before it runs anything.",
     )
-    p.add_argument("config", metavar="CONFIG", help="experiment YAML file")
+    p.add_argument("config", metavar="CONFIG", help="experiment (or sweep) YAML file")
     _add_overrides(p)
     _add_common(p)
     p.set_defaults(handler=_cmd_validate)
@@ -211,8 +213,12 @@ def _add_validate(sub) -> None:
 
 def _cmd_validate(args) -> int:
     from .experiments.build import build_experiment
+    from .experiments.config import read_yaml
 
     try:
+        raw = read_yaml(args.config)
+        if "sweep" in raw and "robot" not in raw:  # a sweep file (configs/sweep_*.yaml)
+            return _validate_sweep(args)
         experiment = build_experiment(load_config(args.config, args.overrides))
     except PbvsError as exc:
         raise InputError(str(exc)) from exc
@@ -222,6 +228,17 @@ def _cmd_validate(args) -> int:
         f"n = {robot.n}, m = {robot.m}, "
         f"r = {robot.r}; {sim.steps} steps of {sim.dt:g} s)"
     )
+    return EXIT_OK
+
+
+def _validate_sweep(args) -> int:
+    """``validate`` of a sweep file: every run's config, as ``batch`` checks them."""
+    from .experiments.batch import describe, load_sweep
+
+    if args.overrides:
+        raise InputError(f"--set: {args.config} is a sweep file; put fixed overrides in its set: mapping")
+    sweep = load_sweep(args.config)
+    print(f"{args.config}: valid sweep ({describe(sweep)}); run it with {PROG} batch")
     return EXIT_OK
 
 

@@ -183,6 +183,21 @@ def test_validate(capsys, tmp_path):
     assert entries(tmp_path) == []
 
 
+def test_validate_a_sweep_file(capsys, tmp_path):
+    """The shipped sweep files validate (every run's config), not 'base: unknown key'."""
+    sweep = os.path.join(ROOT, "configs", "sweep_target_speed.yaml")
+    code, out, err = run_cli(capsys, "validate", sweep)
+    assert code == 0 and "valid sweep" in out and "24 runs" in out and err == "", (out, err)
+    bad = tmp_path / "bad_sweep.yaml"
+    bad.write_text(f"base: {SIM1}\nsweep: {{grid: {{controller.K_xi: [10, 20]}}}}\nsummary: {{metrics: [max_torqe]}}\n")
+    code, out, err = run_cli(capsys, "validate", str(bad))
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert "summary.metrics[0]: 'max_torqe' is not a metric; valid metrics:" in err
+    code, _, err = run_cli(capsys, "validate", sweep, "--set", "controller.K_xi=5")
+    assert code == 2 and err.startswith("pbvs-redundant: error: --set:") and "set: mapping" in err
+    assert sorted(os.listdir(tmp_path)) == ["bad_sweep.yaml"]
+
+
 def test_debug_shows_the_traceback(capsys):
     code, _, err = run_cli(capsys, "--debug", "validate", SIM1, "--set", "controller.K_e=0")
     assert code == 2 and "Traceback" in err and "controller.K_e" in err
