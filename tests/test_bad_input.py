@@ -101,6 +101,15 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(case, tmp_path, caps
     assert not out_dir.exists() or os.listdir(out_dir) == []
 
 
+def test_a_folder_given_as_config_is_named_a_folder(tmp_path, capsys):
+    for argv in (["validate", str(tmp_path)], ["run", str(tmp_path), "--out", str(tmp_path / "o")]):
+        code = main(argv)
+        out, err = capsys.readouterr()
+        assert code == 2 and out == "" and err.count("\n") == 1, err
+        assert f"{tmp_path}: is a folder; expected a config YAML file" in err, err
+    assert os.listdir(tmp_path) == []
+
+
 def test_validate_refuses_what_would_not_fit_in_memory(tmp_path):
     """The issue's case: validate passed it, and run died allocating 760 GiB."""
     path = _write_case(tmp_path, ("simulation.duration", 1e6))

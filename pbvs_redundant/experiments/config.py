@@ -228,6 +228,8 @@ def apply_overrides(raw: dict, overrides: Iterable[str] | None) -> dict:
 def read_yaml(path: str | os.PathLike) -> dict:
     """The mapping in a YAML file (``parse_yaml``), or a one-line ConfigError."""
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise ConfigError(f"{path}: is a folder; expected a config YAML file (e.g. configs/panda_tracking.yaml)")
     if not os.path.isfile(path):
         raise ConfigError(f"{path}: no such config file")
     try:
