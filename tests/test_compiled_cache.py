@@ -33,3 +33,20 @@ def test_a_changed_source_drops_the_cache_once(tmp_path, monkeypatch):
     source.write_text("x = 2\n")  # a callee edited
     assert compiled.drop_stale_cache()
     assert sorted(os.listdir(cache)) == ["compiled-sources.crc32"]
+
+
+def test_the_digest_covers_every_file_the_compiled_code_imports_from():
+    # numba freezes the globals a compiled function imports (DONE, the slot enums, the
+    # objective kinds): every package file compiled/ imports from must be in the digest.
+    import re
+
+    package = os.path.dirname(os.path.dirname(compiled.__file__))
+    sources = {os.path.normpath(p) for p in compiled.SOURCES}
+    for name in os.listdir(os.path.dirname(compiled.__file__)):
+        if not name.endswith(".py"):
+            continue
+        with open(os.path.join(os.path.dirname(compiled.__file__), name), encoding="utf-8") as fh:
+            for module in re.findall(r"^\s*from \.\.([\w.]+) import", fh.read(), re.M):
+                path = os.path.normpath(os.path.join(package, *module.split("."))) + ".py"
+                if os.path.exists(path):
+                    assert path in sources, f"compiled/{name} imports {module}, not in compiled.SOURCES"

@@ -9,9 +9,9 @@ controller step), ``loop`` (the continuous closed loop of ``Simulation.run``). N
 numba caches compiled code on disk and checks only each function's own source file, not the
 callees it inlined or the globals it froze from other files. So on import, before any compiled
 function loads, a digest of every source the compiled code is built from (this folder,
-control/layout.py's enums, tasks/base.py's objective kinds) is compared with the one the cache was
-written for, and a stale cache is dropped (``drop_stale_cache``); the layout fingerprint that
-``step`` and ``loop`` froze is checked as well.
+control/layout.py's enums, control/adapter.py's return codes, tasks/base.py's objective kinds) is
+compared with the one the cache was written for, and a stale cache is dropped
+(``drop_stale_cache``); the layout fingerprint that ``step`` and ``loop`` froze is checked as well.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from ..control import adapter
 _HERE = os.path.dirname(os.path.abspath(__file__))
 #: The files whose content the compiled functions depend on (their code, or globals they freeze).
 SOURCES = sorted(glob.glob(os.path.join(_HERE, "*.py"))) + [
+    os.path.join(os.path.dirname(_HERE), "control", "adapter.py"),
     os.path.join(os.path.dirname(_HERE), "control", "layout.py"),
     os.path.join(os.path.dirname(_HERE), "tasks", "base.py"),
 ]
