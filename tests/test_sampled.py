@@ -209,3 +209,10 @@ def test_the_run_summary_reports_the_usable_images(tmp_path):
     assert "81 of 81 images usable, longest gap 0.019 s" in proc.stdout
     metrics = json.loads((tmp_path / "paper_sim1_obstacle" / "metrics.json").read_text())
     assert metrics["usable_images"] == 81 and metrics["longest_image_gap"] == pytest.approx(0.019)
+
+
+@pytest.mark.parametrize("rate", [0.0, -30.0, float("inf"), "fast"])
+def test_a_bad_camera_rate_is_a_state_error_naming_it(rate):
+    # The package's error (as for camera_latency and pixel_noise), not a bare ValueError.
+    with pytest.raises(pb.StateError, match=r"^camera_rate must be a positive number \[Hz\], got"):
+        SampledCamera(pb.PinholeCamera(0.01), SQUARE, rate)

@@ -46,6 +46,7 @@ import pinocchio as pin
 from ..camera import PinholeCamera
 from ..control.estimator import ImageEstimator
 from ..control.visual_feedback import disturbance_supply, estimation_supply, storage
+from ..exceptions import StateError
 
 __all__ = ["MIN_FEATURES", "Image", "SampledCamera"]
 
@@ -107,9 +108,12 @@ class SampledCamera:
         self.camera = camera
         self.points = np.asarray(points, dtype=float)
         self.k = len(self.points)
-        self.rate = float(rate)
+        try:
+            self.rate = float(rate)
+        except (TypeError, ValueError):
+            self.rate = math.nan
         if not (math.isfinite(self.rate) and self.rate > 0):
-            raise ValueError(f"camera rate must be a positive number [Hz], got {rate}")
+            raise StateError(f"camera_rate must be a positive number [Hz], got {rate!r}")
         self.period = 1.0 / self.rate
         self.latency = float(latency)
         self.pixel_noise = float(pixel_noise)
