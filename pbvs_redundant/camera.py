@@ -75,10 +75,10 @@ class PinholeCamera:
         points = FeaturePoints(points_object)
         H = cMo.homogeneous
         out = np.empty((2 * points.k, 6))
-        self._jacobian_into(H, points, points.homogeneous @ H[:3].T, out)
+        self.jacobian_into(H, points, points.homogeneous @ H[:3].T, out)
         return out
 
-    def _jacobian_into(self, H, points: FeaturePoints, pc: np.ndarray, out: np.ndarray) -> None:
+    def jacobian_into(self, H, points: FeaturePoints, pc: np.ndarray, out: np.ndarray) -> None:
         """Write the image Jacobian at g_co = H for camera-frame points pc into out[:, :6].
 
         Per point, f = s lambda / z [x, y]; with u = [x, y] / z,

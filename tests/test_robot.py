@@ -227,3 +227,10 @@ def test_a_changed_urdf_file_is_read_again_even_with_the_same_mtime(tmp_path):
     with pytest.raises(pb.ConfigError, match="robot.q0: expected 5 numbers"):
         validate_config(raw)
     assert pb.Robot.from_urdf(path, "camera", task_axes=["vx", "vy", "wz"]).n == 5
+
+
+def test_no_configuration_at_all_is_named(planar):
+    with pytest.raises(pb.StateError, match="q0 must be 4 numbers, got None"):
+        planar.check_configuration(None, "q0")
+    with pytest.raises(pb.StateError, match="dq must be 4 numbers, got None"):
+        planar.check_velocity(None)

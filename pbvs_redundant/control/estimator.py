@@ -55,7 +55,7 @@ class ImageEstimator:
         cam, pts, aug = self.camera, self._features, self._augmented
         pc = pts.homogeneous @ H[:3].T
         aug[:, 6] = target - cam.project(pc).reshape(-1)
-        cam._jacobian_into(H, pts, pc, aug)
+        cam.jacobian_into(H, pts, pc, aug)
         normal = aug[:, :6].T @ aug
         return solve_spd(normal[:, :6], normal[:, 6])
 

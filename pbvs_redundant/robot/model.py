@@ -518,6 +518,8 @@ def _crba_fills_both_triangles(model: pin.Model) -> bool:
 
 def _float_vector(value, name: str, expected: str) -> np.ndarray:
     """``value`` as a flat float array, or StateError naming it and what was expected."""
+    if value is None:  # np.asarray(None, float) is a NaN scalar: say what was missing instead
+        raise StateError(f"{name} must be {expected}, got None")
     try:
         return np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
