@@ -11,7 +11,7 @@ callees it inlined or the globals it froze from other files. So on import, befor
 function loads, a digest of every source the compiled code is built from (this folder,
 control/layout.py's enums, control/adapter.py's return codes, tasks/base.py's objective kinds) is
 compared with the one the cache was written for, and a stale cache is dropped
-(``drop_stale_cache``); the layout fingerprint that ``step`` and ``loop`` froze is checked as well.
+(``drop_stale_cache``): no function ever runs compiled against older sources.
 """
 
 from __future__ import annotations
@@ -68,33 +68,13 @@ def drop_stale_cache() -> bool:
     return True
 
 
-def refresh() -> None:
-    """Recompile every compiled function (their numba cache predates control/layout.py)."""
-    from numba.core.dispatcher import Dispatcher
-
-    from . import estimator, extended_space, linalg, loop, null_space, objective, se3, step, torque, visual_feedback
-
-    for module in (linalg, se3, null_space, extended_space, estimator, visual_feedback, objective, torque, step, loop):
-        for f in vars(module).values():
-            if isinstance(f, Dispatcher):
-                f.recompile()
-
-
-def _check_cache() -> None:
-    from ..control.layout import FINGERPRINT
-    from . import loop, step
-
-    if step.fingerprint() != FINGERPRINT or loop.fingerprint() != FINGERPRINT:
-        refresh()
-
-
 def _load() -> adapter.CompiledStep | None:
     """The compiled step, or None when numba is disabled (PBVS_NO_NUMBA)."""
     from . import loop, step
 
     if not step.AVAILABLE:
         return None
-    return adapter.CompiledStep(step.controller_step, loop.forward_dynamics, refresh)
+    return adapter.CompiledStep(step.controller_step, loop.forward_dynamics)
 
 
 if importlib.util.find_spec("numba") is not None:
@@ -102,5 +82,4 @@ if importlib.util.find_spec("numba") is not None:
 
     if AVAILABLE:
         drop_stale_cache()
-        _check_cache()
     adapter.register(_load)

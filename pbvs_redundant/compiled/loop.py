@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..control.adapter import DONE
-from ..control.layout import FINGERPRINT, FloatSlot, GivenSlot, IntSlot, OutputSlot
+from ..control.layout import FloatSlot, GivenSlot, IntSlot, OutputSlot
 from .estimator import measure
 from .jit import jit
 from .linalg import spd_inverse
@@ -26,7 +26,7 @@ from .se3 import dexp_inv, error_vector_of_matrix, exp6, rigid_inverse_times, ti
 from .step import controller_step, part, value
 from .visual_feedback import estimation_storage, estimation_supply
 
-__all__ = ["CODES", "EXTREMA", "SCALARS", "SIM_F", "SIM_I", "absorb", "fingerprint", "forward_dynamics", "new_extrema",
+__all__ = ["CODES", "EXTREMA", "SCALARS", "SIM_F", "SIM_I", "absorb", "forward_dynamics", "new_extrema",
            "stage", "track_output", "track_state", "track_walls", "work_layout"]
 
 #: What a stage returns.
@@ -252,7 +252,7 @@ def stage(which, step, M, C, g, J6, J6_dot, R_wc, p_wc, table, floats, ints, wor
         error_vector_of_matrix(H_ee, part(given, plan_i, GivenSlot.estimation_error, 6))
     code = controller_step(M, M_inv, C, g, J6, J6_dot, q_s, dq_s, Zp, svd_start, H_s, features, given, plan_f, plan_i,
                            packed)
-    if code != DONE:  # declined (or STALE, which the loading of compiled/ rules out: the numpy code then)
+    if code != DONE:  # declined: the numpy code takes the stage
         return DECLINED
     if which == 0:  # commit the basis, as the controller does at a recorded step
         Zp[:, :] = part(packed, plan_i, OutputSlot.basis, r * n).reshape((r, n))
@@ -425,8 +425,3 @@ def forward_dynamics(M_inv, C, g, dq, tau, out):
             acc += (M_inv[i, j] if i <= j else M_inv[j, i]) * b[j]
         out[i] = acc
 
-
-@jit
-def fingerprint():
-    """The layout's fingerprint this file was compiled with (compiled/__init__ compares it)."""
-    return FINGERPRINT

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.adapter import DECLINED, DONE, STALE
-from ..control.layout import FINGERPRINT, FINGERPRINT_AT, Direction, FloatSlot, GivenSlot, IntSlot, OutputSlot
+from ..control.adapter import DECLINED, DONE
+from ..control.layout import Direction, FloatSlot, GivenSlot, IntSlot, OutputSlot
 from ..tasks.base import OBJECTIVE_JOINT_LIMITS, OBJECTIVE_MANIPULABILITY, OBJECTIVE_POSTURE
 from .estimator import estimation_error
 from .extended_space import extended_task_space
@@ -31,7 +31,7 @@ from .objective import joint_limits, manipulability_terms, posture
 from .torque import desired_velocity, dissipation, inertia_direction, joint_acceleration, joint_velocities, torque
 from .visual_feedback import control_error_rate, control_storage, visual_feedback
 
-__all__ = ["AVAILABLE", "controller_step", "fingerprint", "part", "value"]
+__all__ = ["AVAILABLE", "controller_step", "part", "value"]
 
 
 @jit_inline
@@ -50,19 +50,16 @@ def value(array, plan_i, slot):
 @jit
 def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_bar, features, given, plan_f, plan_i,
                     out):
-    """One evaluation of (23) + (31) written into ``out``: DONE, DECLINED or STALE (control.adapter).
+    """One evaluation of (23) + (31) written into ``out``: DONE or DECLINED (control.adapter).
 
     DECLINED (nothing written that counts) leaves the step to the numpy code: NaN or inf in q,
     dq, the features or g_bar (the numpy code names it), cond(J_b) past the guard, a basis
-    turned too far to align, or a factorisation that failed. STALE: the directory is of
-    other enums than this code was compiled with (a numba cache older than control/layout.py).
+    turned too far to align, or a factorisation that failed.
 
     ``previous`` is the last basis Z (r, n), ``svd_start`` (m, m) the first guess of J_b's
     left singular vectors (overwritten with this step's), ``given`` what Python evaluated
     (GIVEN_FIELDS), ``plan_f`` and ``plan_i`` the constants (PLAN_FLOAT_FIELDS, PLAN_INT_FIELDS).
     """
-    if plan_i[FINGERPRINT_AT] != FINGERPRINT:
-        return STALE
     if not (finite_vector(q) and finite_vector(dq) and finite_matrix(features) and finite_matrix(H_bar)):
         return DECLINED
     n, m, k = value(plan_i, plan_i, IntSlot.n), value(plan_i, plan_i, IntSlot.m), value(plan_i, plan_i, IntSlot.k)
@@ -191,8 +188,3 @@ def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_ba
     out[plan_i[OutputSlot.condition_number]] = s[0] / s[m - 1]
     return DONE
 
-
-@jit
-def fingerprint():
-    """The layout's fingerprint this file was compiled with (compiled/__init__ compares it)."""
-    return FINGERPRINT

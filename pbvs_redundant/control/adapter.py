@@ -17,11 +17,11 @@ import os
 from collections.abc import Callable
 from typing import NamedTuple
 
-__all__ = ["DECLINED", "DONE", "STALE", "CompiledStep", "available", "compiled_step", "disabled", "register"]
+__all__ = ["DECLINED", "DONE", "CompiledStep", "available", "compiled_step", "disabled", "register"]
 
-#: What the compiled step returns: it declined (the numpy code decides), it wrote the output,
-#: or its numba cache predates the layout's enums (``CompiledStep.refresh`` recompiles).
-DECLINED, DONE, STALE = 0, 1, -1
+#: What the compiled step returns: it declined (the numpy code decides) or it wrote the output.
+#: (A numba cache older than its sources never answers: ``compiled/`` drops it on import.)
+DECLINED, DONE = 0, 1
 
 
 class CompiledStep(NamedTuple):
@@ -29,16 +29,14 @@ class CompiledStep(NamedTuple):
 
     Attributes:
         step: ``step(M, M_inv, C, N, J_b6, J_b6_dot, q, dq, previous_basis, svd_start, g_bar,
-            features, given, plan_f, plan_i, out) -> DECLINED | DONE | STALE``: one evaluation
+            features, given, plan_f, plan_i, out) -> DECLINED | DONE``: one evaluation
             of (23) + (31) written into ``out`` (``layout.output_layout``). M and M^-1 are read
             from their upper triangles; g_bar is 4x4; ``svd_start`` (m, m) is updated in place.
         forward_dynamics: ``forward_dynamics(M_inv, C, N, dq, tau, out)``: out = M^-1 (tau - C dq - N) of (19).
-        refresh: Recompile every compiled function (after a STALE answer).
     """
 
     step: Callable
     forward_dynamics: Callable
-    refresh: Callable
 
 
 _loaders: list[Callable[[], CompiledStep | None]] = []

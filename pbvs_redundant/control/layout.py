@@ -18,8 +18,8 @@ reads no offset of its own: it reads the directory, at the positions the slot en
 name (``OutputSlot.torque`` ...). The enums are fixed when this module is imported, the
 starts when a layout is built; so a field added to a layout (anywhere, even in a test) moves
 the starts, and the compiled code follows. ``FINGERPRINT`` (of the enums) sits at the head of
-every directory: compiled code checks it against the one it was compiled with, so a numba
-cache older than a change of the enums is refused instead of read wrong.
+every directory, naming the layout a plan was packed for; a numba cache older than a change of
+the enums never runs (``compiled/`` drops it on import, this file being among its sources).
 """
 
 from __future__ import annotations
@@ -277,7 +277,7 @@ FloatSlot = _slots("FloatSlot", [f.name for f in PLAN_FLOAT_FIELDS], max(OutputS
 IntSlot = _slots("IntSlot", [f.name for f in PLAN_INT_FIELDS], max(FloatSlot) + 1)
 GivenSlot = _slots("GivenSlot", [f.name for f in GIVEN_FIELDS], max(IntSlot) + 1)
 DIRECTORY_SIZE = max(GivenSlot) + 1
-#: Of the enums' names and positions: compiled code compares it with the one it was compiled with.
+#: Of the enums' names and positions: which layout a plan was packed for (its directory's head).
 FINGERPRINT = zlib.crc32(
     "|".join(f"{e.__name__}.{s.name}={int(s)}" for e in (OutputSlot, FloatSlot, IntSlot, GivenSlot, Direction)
              for s in e).encode()

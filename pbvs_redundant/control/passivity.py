@@ -14,7 +14,7 @@ from ..robot import Robot, RobotState
 from ..tasks import SecondaryObjective
 from ..tasks.base import OBJECTIVE_GIVEN
 from . import adapter
-from .adapter import DONE, STALE
+from .adapter import DONE
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
 from .layout import Direction, Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts
@@ -573,12 +573,7 @@ class PassivityController:
             features, given, plan.floats, plan.ints, packed,
         )
         if code != DONE:
-            if code != STALE:
-                return None
-            adapter.compiled_step().refresh()  # a numba cache older than control/layout.py
-            if plan.step(M, M_inv, C, g, J6, J6_dot, q, dq, self._previous_basis, self.svd_start,
-                         g_bar.homogeneous, features, given, plan.floats, plan.ints, packed) != DONE:
-                return None
+            return None
         return ControlOutput.wrap(packed, self.robot.n, self.robot.m, lay)
 
     def estimation_storage(self, estimation_error_pose: pin.SE3) -> float:
