@@ -399,8 +399,8 @@ class PassivityController:
         measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
         M, M_inv, C, g = robot.dynamics_views
         out = self._run_kernel(fast, M, M_inv, C, g, J6, J6_dot, q, dq, measurement, object_pose_estimate, None)
-        if out is None:  # a step the numpy code must decide (it raises where it should)
-            return self.compute(robot.update(q, dq), measurement, object_pose_estimate, commit)
+        if out is None:  # a step the numpy code must decide (it raises where it should): not the kernel again
+            return self._compute_numpy(robot.update(q, dq), measurement, object_pose_estimate, commit)
         if commit:
             start, stop, shape = fast.basis
             self._previous_basis = out.packed[start:stop].reshape(shape)
@@ -429,6 +429,10 @@ class PassivityController:
             out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
             if out is not None:
                 return out
+        return self._compute_numpy(state, measurement, object_pose_estimate, commit)
+
+    def _compute_numpy(self, state: RobotState, measurement, object_pose_estimate: pin.SE3, commit: bool):
+        """``compute`` by the numpy code, on a measurement ``checked_measurement`` returned."""
         check_finite(state.q, state.dq, measurement, object_pose_estimate)
         robot, gains = self.robot, self.gains
         m, r = robot.m, robot.r
@@ -528,7 +532,7 @@ class PassivityController:
 
     def _compute_compiled(self, state, measurement, g_bar, commit) -> ControlOutput | None:
         """``compute`` by the compiled step, or None where the numpy code must decide."""
-        if self._plan is None:
+        if self._plan is None:  # a setting changed since compute prepared (or a direct call)
             self._prepare()
         plan = self._plan
         if plan.step is None:  # _prepare declined the compiled step for these settings
