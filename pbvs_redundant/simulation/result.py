@@ -139,8 +139,7 @@ class Result:
     @property
     def no_motion(self) -> bool:
         """True when the run stopped before its first integration step (nothing moved)."""
-        ext = self.run_extrema()
-        return not ext.get("evaluations") or not ext.get("time", 0.0) > 0.0
+        return _no_motion(self.run_extrema())
 
     def metrics(self, after: float | None = None) -> dict:
         """Summary numbers: final errors, energy balance, distances, timing.
@@ -180,7 +179,7 @@ class Result:
             "status": self.status,
             "samples": n,
             "simulated_time": extreme("time") if ext.get("evaluations") else 0.0,
-            "no_motion": self.no_motion,
+            "no_motion": _no_motion(ext),
             "final_time": float(t[-1]) if n else 0.0,
             "final_control_error": last("e_c"),
             "final_estimation_error": last("e_e"),
@@ -301,6 +300,11 @@ class Result:
         t = self.arrays.get("t")
         span = f"t = 0..{t[-1]:g} s, {len(t)} samples" if t is not None and len(t) else "empty"
         return f"Result({span}, status={self.status!r})"
+
+
+def _no_motion(ext: dict) -> bool:
+    """Whether the run-wide extrema ``ext`` saw no integration step."""
+    return not ext.get("evaluations") or not ext.get("time", 0.0) > 0.0
 
 
 def _float(value) -> float:
