@@ -90,22 +90,19 @@ class Recorder:
         self.extrema = loop_kernel.new_extrema(r.nv)
         self.limits = _limit_table(sim.joint_limits)
         self.reference_inverse = sim.controller.reference_pose.inverse().homogeneous
-        self._walls = (
-            (np.array([w.point for w in sim.obstacles], float), np.array([w.normal for w in sim.obstacles], float))
-            if sim.obstacles
-            else None
-        )
-        # The walls as {x : n . x = c} for loop_kernel.track_walls.
-        self._wall_planes = (
-            None if self._walls is None else (self._walls[1], np.sum(self._walls[0] * self._walls[1], axis=1))
-        )
+        # The walls as planes {x : n . x = c}: unit normals (walls, 3) and offsets c (walls,).
+        self._wall_planes = None
+        if sim.obstacles:
+            points = np.array([w.point for w in sim.obstacles], float)
+            normals = np.array([w.normal for w in sim.obstacles], float)
+            self._wall_planes = (normals, np.sum(points * normals, axis=1))
 
     def track(self, t, q, dq, out: ControlOutput, V, residual, g_co, g_bar, camera_pose) -> None:
         """Take one evaluation of the law at time t into the run-wide extrema (every step)."""
         loop_kernel.track_state(self.extrema, q, dq, self.limits)
         loop_kernel.track_output(self.extrema, t, out.packed, self._index, self.sim.robot.nv, g_co.homogeneous,
                                  g_bar.homogeneous, self.reference_inverse, V, residual)
-        if self._walls is not None:
+        if self._wall_planes is not None:
             self.track_walls(self._joint_origins(q, dq), camera_pose.translation)
 
     def track_state(self, q, dq, joints=None, camera_position=None) -> None:
@@ -113,7 +110,7 @@ class Recorder:
         substeps, where the law is not evaluated); ``joints`` and the camera position are needed
         with obstacles."""
         loop_kernel.track_state(self.extrema, q, dq, self.limits)
-        if self._walls is not None:
+        if self._wall_planes is not None:
             self.track_walls(joints, camera_position)
 
     def track_walls(self, joints: np.ndarray, camera_position: np.ndarray) -> None:
@@ -183,7 +180,7 @@ class Recorder:
         if sim.obstacles:
             # Joint origins and the camera (samples, joints + 1, 3); each wall's signed distance.
             pts = np.concatenate([self.joints[: self.i], a["camera_position"][:, None, :]], axis=1)
-            d = wall_distances(pts, *self._walls)
+            d = wall_distances(pts, *self._wall_planes)
             out["obstacle_distance"] = d
             out["min_obstacle_distance"] = d.min(axis=1)
         if sim.joint_limits is not None:
@@ -223,10 +220,10 @@ class Recorder:
         return Result(arrays, meta, status, message)
 
 
-def wall_distances(points: np.ndarray, wall_points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+def wall_distances(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Signed distance (samples, walls) of the nearest of the points (samples, p, 3) to each
-    wall (a point and a unit normal on its free side, each (walls, 3))."""
-    return np.min(np.einsum("spk,wk->swp", points, normals) - np.sum(wall_points * normals, axis=1)[:, None], axis=2)
+    wall {x : n . x = c} (unit normals (walls, 3) on the free side, offsets c (walls,))."""
+    return np.min(np.einsum("spk,wk->swp", points, normals) - offsets[:, None], axis=2)
 
 
 def _limit_table(limits: JointLimitObjective | None) -> np.ndarray:
