@@ -251,5 +251,4 @@ def _extrema_dict(ext: np.ndarray, sim) -> dict:
 def _project_all(camera: PinholeCamera, H: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Image features (samples, k, 2) of the object points for each pose H (samples, 4, 4)."""
     pc = np.einsum("sij,kj->ski", H[:, :3, :3], points) + H[:, None, :3, 3]
-    depth = camera.sign * pc[:, :, 2]
-    return (camera.focal_length / depth)[:, :, None] * pc[:, :, :2]
+    return camera.project(pc.reshape(-1, 3)).reshape(pc.shape[0], pc.shape[1], 2)
