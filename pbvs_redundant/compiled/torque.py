@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import jit, jit_inline
-from .linalg import cho_solve, cholesky, mm, mmt
+from .linalg import cho_solve, cholesky, mm, mmt, mv
 
 __all__ = ["desired_velocity", "dissipation", "inertia_direction", "joint_acceleration", "joint_velocities", "torque"]
 
@@ -92,13 +92,7 @@ def joint_acceleration(J_e_dot, J_e_inv, xed_dot, qd_dot, Jn_dot_qd):
     m = n - Jn_dot_qd.shape[0]
     for i in range(Jn_dot_qd.shape[0]):
         w[m + i] -= Jn_dot_qd[i]
-    out = np.empty(n)
-    for i in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc += J_e_inv[i, k] * w[k]
-        out[i] = acc
-    return out
+    return mv(J_e_inv, w)
 
 
 @jit_inline
