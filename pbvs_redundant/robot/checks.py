@@ -17,6 +17,11 @@ from ..exceptions import ModelError, StateError
 INERTIA_TOLERANCE = 1e-12
 
 
+def not_semi_definite(eigenvalues: np.ndarray) -> bool:
+    """Whether ascending inertia eigenvalues go below zero by more than the rounding tolerance."""
+    return bool(eigenvalues[0] < -INERTIA_TOLERANCE * max(1.0, eigenvalues[-1]))
+
+
 def locked_joint_ids(model: pin.Model, locked_joints) -> list[int]:
     """Joint ids of ``locked_joints``: each a joint of the model, named once, not all of them."""
     ids: list[int] = []
@@ -103,7 +108,7 @@ def check_joints(model: pin.Model, robot_name: str) -> None:
             )
         inertia = model.inertias[j]
         eigenvalues = np.linalg.eigvalsh(inertia.inertia)
-        if inertia.mass < 0.0 or eigenvalues[0] < -INERTIA_TOLERANCE * max(1.0, eigenvalues[-1]):
+        if inertia.mass < 0.0 or not_semi_definite(eigenvalues):
             raise ModelError(
                 f'the bodies moved by joint "{name}" of {robot_name} have mass {inertia.mass:g} kg '
                 f"and rotational inertia eigenvalues {np.round(eigenvalues, 6).tolist()} kg m^2: "

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ModelError
-from .checks import INERTIA_TOLERANCE
+from .checks import not_semi_definite
 
 _BASE_JOINTS = {
     "px": pin.JointModelPX,
@@ -145,7 +145,7 @@ def check_urdf_elements(tree: ET.Element, where: str) -> dict[str, str]:
                 [[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]], [i["ixz"], i["iyz"], i["izz"]]]
             )
             eigenvalues = np.linalg.eigvalsh(matrix)
-            if eigenvalues[0] < -INERTIA_TOLERANCE * max(1.0, eigenvalues[-1]):
+            if not_semi_definite(eigenvalues):
                 raise ModelError(
                     f'link "{name}" of {where} has an inertia tensor with eigenvalues '
                     f"{np.round(eigenvalues, 9).tolist()} kg m^2: an inertia must be positive "
