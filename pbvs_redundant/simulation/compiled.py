@@ -90,16 +90,21 @@ def run_compiled(sim, rec, bar):
     scalars = view("scalars", (len(lk.SCALARS),))
     basis, packed = view("basis", (robot.r, n)), view("packed", (size,))
     w_pe, w_re = ctrl.gains.estimation_weight
-    sim_f = [h, w_pe, w_re, sim.velocity_limit, sim.energy_factor, float(sim.checks_energy), float(sim.static_target),
-             float(sim.disturbance is not None), sim.run_energy_floor]
+    settings = {
+        "h": h, "w_pe": w_pe, "w_re": w_re, "velocity_limit": sim.velocity_limit, "energy_factor": sim.energy_factor,
+        "check_energy": float(sim.checks_energy), "static": float(sim.static_target),
+        "disturbance": float(sim.disturbance is not None), "energy_floor": sim.run_energy_floor,
+    }
+    sim_f = np.array([settings[name] for name in lk.SIM_F])  # in loop.py's order, by name
     cols = rec.columns
-    sim_i = np.array(
-        [n, steps, sim.record_every, 0, 0, plan.output.head]
-        + [cols[c][0] for c in ("t", "q", "dq", "V", "dissipated", "supply", "supplied", "g_co", "g_co_est",
-                                "camera_position", "head")]
-        + [robot.m, size, len(rec.limits), plan.given.size],
-        dtype=np.int64,
-    )
+    counters = {
+        "n": n, "steps": steps, "record_every": sim.record_every, "record_index": 0, "row0": 0,
+        "head": plan.output.head, "o_t": cols["t"][0], "o_q": cols["q"][0], "o_dq": cols["dq"][0], "o_V": cols["V"][0],
+        "o_dissipated": cols["dissipated"][0], "o_supply": cols["supply"][0], "o_supplied": cols["supplied"][0],
+        "o_g_co": cols["g_co"][0], "o_g_est": cols["g_co_est"][0], "o_camera": cols["camera_position"][0],
+        "o_head": cols["head"][0], "m": robot.m, "packed": size, "limits": len(rec.limits), "given": plan.given.size,
+    }
+    sim_i = np.array([counters[name] for name in lk.SIM_I], dtype=np.int64)
     floats = np.concatenate([sim_f, plan.floats])
     ints = np.concatenate([sim_i, plan.ints])
     REC, ROW0 = lk.SIM_I.index("record_index"), lk.SIM_I.index("row0")
