@@ -128,8 +128,7 @@ class Robot:
                 f"redundancy r = n - m = {self.r} < 0; drop task axes or use an arm with at least "
                 f"{self.m} joints"
             )
-        masses = [model.inertias[i].mass for i in range(1, model.njoints)]
-        if sum(masses) <= 0.0:
+        if self.total_mass() <= 0.0:
             raise ModelError(f'robot "{self.name}" has no link with mass: dynamics need inertias')
         self.data = model.createData()
         #: Pinocchio's own arrays (M and M^-1 upper triangles, C, N) that every pass overwrites:
