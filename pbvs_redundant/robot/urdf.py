@@ -96,7 +96,9 @@ def parse_urdf_file(
 
 
 def parse_urdf(text: str, base_joint: str | None, where: str, cache: bool = True) -> ParsedUrdf:
-    key = (hashlib.sha1(text.encode("utf-8")).hexdigest(), base_joint, None, False)
+    """``text`` parsed, from the process cache unless ``cache`` is False (``parse_urdf_file``
+    caches under its own key)."""
+    key = (hashlib.sha1(text.encode("utf-8")).hexdigest(), base_joint, None, False) if cache else None
     if cache and key in _PARSED:
         return _PARSED[key]
     root = _base_joint_model(base_joint)
