@@ -348,10 +348,13 @@ def load_config(
 
 def as_config(config, overrides: Iterable[str] | None = None) -> ExperimentConfig:
     """A validated config from a path, a raw mapping or an already validated config
-    (validated again: overrides apply to its plain data)."""
+    (with overrides validated again, as they apply to its plain data; without, only the
+    checks against the robot are run, which a config made with ``check_robot=False`` lacks)."""
     if isinstance(config, (str, os.PathLike)):
         return load_config(config, overrides)
     if isinstance(config, ExperimentConfig):
+        if not check_overrides(overrides):  # the models' checks are idempotent: not again
+            return _check_against_robot(config)
         config = config.to_dict()
     if isinstance(config, Mapping):
         return validate_config(apply_overrides(dict(config), overrides))
