@@ -13,11 +13,6 @@ from .null_space import dynamically_consistent_jacobian
 __all__ = ["ControlOutput"]
 
 
-def layout(n: int, m: int) -> Layout:
-    """The packed layout for n joints and m task axes (control/layout.py), cached."""
-    return output_layout(n, m)
-
-
 class _Field:
     """An attribute read from the packed array: a view for arrays, a float for scalars."""
 

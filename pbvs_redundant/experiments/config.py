@@ -325,7 +325,11 @@ def parse_yaml(text: str, root: str = "") -> Any:
 
 
 def load_config(
-    path: str | os.PathLike, overrides: Iterable[str] | None = None, *, check_robot: bool = True
+    path: str | os.PathLike,
+    overrides: Iterable[str] | None = None,
+    *,
+    check_robot: bool = True,
+    data: dict | None = None,
 ) -> ExperimentConfig:
     """Read, override and validate one experiment file.
 
@@ -334,13 +338,15 @@ def load_config(
         overrides: ``"key.path=value"`` strings (values parsed as YAML), applied before
             validation, e.g. ``["simulation.duration=0.5", "secondary.gain=0"]``.
         check_robot: Load the robot model to check sizes against it.
+        data: The file's mapping when it was read already (``read_yaml(path)``); it is
+            not read again.
 
     Returns:
         The validated ``ExperimentConfig``, defaults filled in. ``name`` defaults to the
         file name without extension.
     """
     path = os.fspath(path)
-    raw = read_yaml(path)
+    raw = read_yaml(path) if data is None else dict(data)
     raw.setdefault("name", os.path.splitext(os.path.basename(path))[0])
     raw = apply_overrides(raw, overrides)
     return validate_config(raw, os.path.dirname(os.path.abspath(path)), check_robot=check_robot)
@@ -453,7 +459,7 @@ def recording_size(config: ExperimentConfig, robot: Robot) -> tuple[int, int, in
     derived from them when the result is made (true e_e, both image feature sets, wall and
     joint-limit distances, the sampled camera's records).
     """
-    from ..control.output import layout
+    from ..control.layout import output_layout as layout
     from ..simulation.recorder import record_columns
 
     sim = config.simulation
