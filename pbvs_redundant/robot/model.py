@@ -143,7 +143,7 @@ class Robot:
         self.camera_views = (placement.rotation, placement.translation)
         #: Every joint's configuration is a vector: q (+) v = q + v and q1 (-) q0 = q1 - q0.
         self.vector_space = model.nq == model.nv and all(
-            j.shortname() in _VECTOR_SPACE_JOINTS for j in model.joints[1:]
+            j.shortname() in VECTOR_SPACE_JOINTS for j in model.joints[1:]
         )
         self._scratch = model.createData()
         self._plant = model.createData()
@@ -496,7 +496,7 @@ class Robot:
 
 
 #: Joints whose configuration space is a vector space (integrate is +, difference is -).
-_VECTOR_SPACE_JOINTS = frozenset(
+VECTOR_SPACE_JOINTS = frozenset(
     ["JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
      "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned", "JointModelTranslation"]
 )

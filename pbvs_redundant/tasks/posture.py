@@ -7,6 +7,7 @@ import pinocchio as pin
 from scipy.linalg import expm
 
 from ..robot import Robot, RobotState
+from ..robot.model import VECTOR_SPACE_JOINTS
 from .base import OBJECTIVE_POSTURE, CompiledForm, SecondaryObjective
 
 
@@ -28,10 +29,8 @@ def _ad_se2(d: np.ndarray) -> np.ndarray:
 _NON_ABELIAN = {"JointModelFreeFlyer": _ad_se3, "JointModelPlanar": _ad_se2, "JointModelSpherical": pin.skew}
 
 #: The joints whose group is commutative (R^k, SO(2)): there q_ref (-) q has the rate -dq.
-_ABELIAN = frozenset(
-    ["JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
-     "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned", "JointModelTranslation",
-     "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"]
+_ABELIAN = VECTOR_SPACE_JOINTS | frozenset(
+    ["JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"]
 )
 
 
