@@ -101,11 +101,13 @@ class PostureObjective(SecondaryObjective):
     def gradient_at(self, q):
         return self._terms(q)[2]
 
-    def _rate(self, d, J0, h, dq):
+    def _rate(self, state, d, J0, h):
+        """dh/dt: exact on the joints above, else the central difference of the base class."""
+        dq = state.dq
         if J0 is None:
             return -dq
         if not self._exact:
-            return None
+            return super().gradient_rate(state, h)
         rate = -dq
         for block, ad in self._curved:
             J0_b, h_b = J0[block, block], h[block]
@@ -115,16 +117,11 @@ class PostureObjective(SecondaryObjective):
         return rate
 
     def gradient_rate(self, state, gradient):
-        d, J0, h = self._terms(state.q)
-        rate = self._rate(d, J0, h, state.dq)
-        return super().gradient_rate(state, h) if rate is None else rate
+        return self._rate(state, *self._terms(state.q))
 
     def evaluate(self, state):
         d, J0, h = self._terms(state.q)
-        rate = self._rate(d, J0, h, state.dq)
-        if rate is None:
-            rate = super().gradient_rate(state, h)
-        return -0.5 * float(d @ d), h, rate
+        return -0.5 * float(d @ d), h, self._rate(state, d, J0, h)
 
     def compiled_form(self):
         """q_ref - q is q_ref (-) q only on vector-space joints (not on continuous ones)."""
