@@ -218,8 +218,8 @@ def _cmd_validate(args) -> int:
     try:
         raw = read_yaml(args.config)
         if "sweep" in raw and "robot" not in raw:  # a sweep file (configs/sweep_*.yaml)
-            return _validate_sweep(args)
-        experiment = build_experiment(load_config(args.config, args.overrides))
+            return _validate_sweep(args, raw)
+        experiment = build_experiment(load_config(args.config, args.overrides, data=raw))
     except PbvsError as exc:
         raise InputError(str(exc)) from exc
     robot, sim = experiment.robot, experiment.simulation
@@ -231,13 +231,13 @@ def _cmd_validate(args) -> int:
     return EXIT_OK
 
 
-def _validate_sweep(args) -> int:
-    """``validate`` of a sweep file: every run's config, as ``batch`` checks them."""
+def _validate_sweep(args, raw: dict) -> int:
+    """``validate`` of a sweep file (``raw``, as read): every run's config, as ``batch`` checks them."""
     from .experiments.batch import describe, load_sweep
 
     if args.overrides:
         raise InputError(f"--set: {args.config} is a sweep file; put fixed overrides in its set: mapping")
-    sweep = load_sweep(args.config)
+    sweep = load_sweep(args.config, raw)
     print(f"{args.config}: valid sweep ({describe(sweep)}); run it with {PROG} batch")
     return EXIT_OK
 

@@ -355,10 +355,13 @@ def _check_metrics(metrics, path: str = "summary.metrics") -> list[str]:
     return metrics
 
 
-def load_sweep(path: str | os.PathLike) -> Sweep:
-    """Read and expand a sweep file; every run's config is validated (a ``ConfigError`` if not)."""
+def load_sweep(path: str | os.PathLike, data: Mapping | None = None) -> Sweep:
+    """Read and expand a sweep file; every run's config is validated (a ``ConfigError`` if not).
+
+    ``data``: the file's mapping when it was read already (``read_yaml(path)``).
+    """
     path = os.fspath(path)
-    raw = read_yaml(path)
+    raw = read_yaml(path) if data is None else data
     name = os.path.splitext(os.path.basename(path))[0]
     return expand_sweep(raw, os.path.dirname(os.path.abspath(path)), name=name, source=path)
 
