@@ -15,12 +15,13 @@ import math
 import os
 import shutil
 import tempfile
+from collections.abc import Mapping
 from contextlib import contextmanager
 
 import numpy as np
 
 from ..exceptions import PbvsError
-from ..simulation.result import Result
+from ..simulation.result import Result, json_number
 from .config import dump_config
 
 __all__ = [
@@ -178,7 +179,7 @@ def _umask() -> int:
 
 def _json_safe(value):
     if isinstance(value, float) and not math.isfinite(value):
-        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+        return json_number(value)
     if isinstance(value, dict):
         return {k: _json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -224,12 +225,9 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
     t = np.asarray(result["t"])
     out: dict = {}
     extrema = result.run_extrema()
-    config = result.metadata.get("config") or {}
-    motion = (config.get("target") or {}).get("motion") or {}
+    motion = _motion(result)
     if motion.get("type", "static") != "static":
-        stop = motion.get("duration")
-        if stop is not None:  # a motion played time_scale times faster stops that much sooner
-            stop = stop / motion.get("time_scale", 1.0)
+        stop = _stop_time(motion)
         end = float(t[-1]) if len(t) else 0.0
         stop = end if stop is None else min(float(stop), end)
         moving = (t >= settling_time) & (t <= stop)
@@ -248,11 +246,22 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
 
 def _after_motion(result: Result):
     """The time the target stops, for the metric ``max_control_error_after_<t>s``."""
-    config = result.metadata.get("config") or {}
-    motion = (config.get("target") or {}).get("motion") or {}
-    duration = motion.get("duration")
-    if duration is not None:
-        duration = duration / motion.get("time_scale", 1.0)
+    duration = _stop_time(_motion(result))
     if duration is not None and len(result["t"]) and duration < result["t"][-1]:
         return float(duration)
     return None
+
+
+def _motion(result: Result) -> dict:
+    """``target.motion`` of the config the result carries ({} without one)."""
+    config = result.metadata.get("config") or {}
+    return (config.get("target") or {}).get("motion") or {}
+
+
+def _stop_time(motion: Mapping) -> float | None:
+    """When the target of ``motion`` (plain data) stops [s], or None if it never does.
+
+    A motion played ``time_scale`` times faster stops that much sooner (``build_motion``).
+    """
+    duration = motion.get("duration")
+    return None if duration is None else duration / motion.get("time_scale", 1.0)
