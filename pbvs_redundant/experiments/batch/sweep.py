@@ -23,6 +23,8 @@ import numpy as np
 from ...exceptions import ConfigError, PbvsError
 from ...robot import file_digest
 from ..config import ExperimentConfig, read_yaml, referenced_files, set_key_path, validate_config
+from ..schema import _FLOAT_TEXT
+from ..schema import describe as _short
 
 SWEEP_KEYS = ("name", "description", "base", "set", "sweep", "seeds", "random", "summary")
 DISTRIBUTIONS = ("normal", "uniform")
@@ -39,7 +41,6 @@ HASH_LENGTH = 10
 #: Characters kept in a run label (others become "_").
 _LABEL_CHARS = r"[^A-Za-z0-9_.,=+-]+"
 _LABEL_LENGTH = 80
-_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 class BatchError(PbvsError, RuntimeError):
     """A batch that cannot start: the output folder is in use, or the executor is missing."""
@@ -143,11 +144,6 @@ def _mapping(value, path: str) -> dict:
     if not isinstance(value, Mapping):
         raise _fail(path, f"expected a mapping, got {_short(value)}")
     return dict(value)
-
-
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _value_lists(raw, path: str) -> dict[str, list]:
