@@ -15,7 +15,7 @@ import pinocchio as pin
 
 from ..exceptions import ModelError, StateError
 from .checks import check_joints, check_mimic_joints, lock_joints, locked_joint_ids, unit_coordinates
-from .urdf import geometry_builder, parse_urdf, parse_urdf_file
+from .urdf import UrdfSource, geometry_builder, parse_urdf, parse_urdf_file
 
 __all__ = ["AXIS_NAMES", "Robot", "RobotState"]
 
@@ -72,6 +72,16 @@ class Robot:
         name: A label for messages and results.
         mimic_joints: Joint -> the joint it mimics (URDF ``<mimic>``); each such pair must be
             locked, since the arm's joints all move independently here.
+        urdf_source: The URDF the model was parsed from (set by the ``from_urdf*`` loaders),
+            for engines that compile the same file (``pbvs_redundant.physics``); None for a
+            model built otherwise.
+
+    Attributes set from the locking (besides the arguments):
+        full_joint_names: The joints of the full ``model`` (before locking), in its order.
+        locked_configuration_full: The full model's configuration the locked joints were
+            locked at (nq of the full model,), or None when no joint is locked.
+        locked_joint_coordinates: Locked joint name -> its coordinates in that configuration
+            (one value [rad or m], or (cos, sin) for a continuous joint).
     """
 
     def __init__(
@@ -86,14 +96,21 @@ class Robot:
         name: str = "",
         source: str = "",
         mimic_joints: Mapping[str, str] | None = None,
+        urdf_source: UrdfSource | None = None,
     ):
         self.name = name or model.name
         self.source = source
+        self.urdf_source = urdf_source
         full_model = model
         locked_ids = locked_joint_ids(full_model, locked_joints)
         check_mimic_joints(full_model, mimic_joints or {}, locked_joints)
         model, q_ref = lock_joints(full_model, locked_ids, locked_configuration)
         self.model = model
+        self.full_joint_names = tuple(full_model.names)[1:]
+        self.locked_configuration_full = None if q_ref is None else np.array(q_ref, dtype=float)
+        self.locked_joint_coordinates = {
+            full_model.names[j]: _joint_coordinates(full_model, j, q_ref) for j in locked_ids
+        }
         # Geometry is built, and reduced like the model, on the first read of visual_model.
         self._visual_model: pin.GeometryModel | None = None
         self._visual_source = None
@@ -204,14 +221,18 @@ class Robot:
         visual = geometry_builder(parsed.text, dirs) if load_visuals else None
         return cls(
             parsed.model, camera_frame, visual_model=visual, source=path,
-            mimic_joints=parsed.mimic_joints, **kwargs,
+            mimic_joints=parsed.mimic_joints, urdf_source=UrdfSource(parsed.text, tuple(dirs), base_joint),
+            **kwargs,
         )
 
     @classmethod
     def from_urdf_string(cls, xml: str, camera_frame: str, *, base_joint: str | None = None, **kwargs) -> Robot:
         """Build an arm from URDF text (used for generated chains)."""
         parsed = parse_urdf(xml, base_joint, "URDF text")
-        return cls(parsed.model, camera_frame, mimic_joints=parsed.mimic_joints, **kwargs)
+        return cls(
+            parsed.model, camera_frame, mimic_joints=parsed.mimic_joints,
+            urdf_source=UrdfSource(parsed.text, (), base_joint), **kwargs,
+        )
 
     @classmethod
     def from_example_robot_data(
@@ -252,14 +273,14 @@ class Robot:
         if loader.srdf_filename:
             srdf = os.path.join(models_dir, loader.path, loader.srdf_subpath, loader.srdf_filename)
         free_flyer = base_joint is None and loader.free_flyer
-        parsed = parse_urdf_file(
-            path, "free_flyer" if free_flyer else base_joint, srdf, loader.has_rotor_parameters, free_flyer
-        )
+        root_joint = "free_flyer" if free_flyer else base_joint
+        parsed = parse_urdf_file(path, root_joint, srdf, loader.has_rotor_parameters, free_flyer)
         # Meshes are package://example-robot-data/robots/... (the loader's package folder).
         dirs = [os.path.normpath(os.path.join(models_dir, "..", "..")), models_dir]
         return cls(
             parsed.model, camera_frame, visual_model=geometry_builder(parsed.text, dirs),
-            source=source, mimic_joints=parsed.mimic_joints, **kwargs,
+            source=source, mimic_joints=parsed.mimic_joints,
+            urdf_source=UrdfSource(parsed.text, tuple(dirs), root_joint), **kwargs,
         )
 
     # ------------------------------------------------------------------ checks
@@ -513,6 +534,12 @@ def _crba_fills_both_triangles(model: pin.Model) -> bool:
     pin.crba(model, data, q)
     M = data.M
     return bool(np.all(np.isfinite(M)) and np.array_equal(M, M.T))
+
+
+def _joint_coordinates(model: pin.Model, joint_id: int, q: np.ndarray) -> tuple[float, ...]:
+    """The entries of q (nq,) that belong to one joint of the model."""
+    joint = model.joints[joint_id]
+    return tuple(float(x) for x in q[joint.idx_q : joint.idx_q + joint.nq])
 
 
 def _float_vector(value, name: str, expected: str) -> np.ndarray:

@@ -46,6 +46,24 @@ def _base_joint_model(base_joint: str | None):
 
 # ---------------------------------------------------------------------------- URDF parsing
 @dataclass(frozen=True)
+class UrdfSource:
+    """Where a Robot's model came from, so that another engine can compile the same URDF.
+
+    Attributes:
+        text: The URDF text Pinocchio parsed.
+        package_dirs: Folders that ``package://`` and relative mesh paths are resolved against
+            (as Pinocchio's geometry builder is given them).
+        base_joint: The root joint Pinocchio put under the URDF's root link (one of
+            ``BASE_JOINTS``: ``robot.base_joint``, or ``"free_flyer"`` where an
+            example-robot-data loader adds one), or None.
+    """
+
+    text: str
+    package_dirs: tuple[str, ...]
+    base_joint: str | None
+
+
+@dataclass(frozen=True)
 class ParsedUrdf:
     """One URDF, parsed: the model (shared by the process cache: a Robot copies it), the
     text the model came from (for its geometry) and its mimic joints (joint -> followed)."""
