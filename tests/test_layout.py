@@ -21,6 +21,7 @@ LAYERS = [
     ["robot", "camera", "target", "obstacles", "gains", "chains", "tasks"],
     ["control"],
     ["compiled"],
+    ["physics", "vision"],
     ["simulation"],
     ["visualization"],
     ["experiments"],

@@ -20,12 +20,13 @@ from ..control.estimator import ExactEstimator, ImageEstimator
 from ..control.kinematic import KinematicController
 from ..control.null_space import decompose
 from ..control.passivity import PassivityController
-from ..exceptions import SimulationError
+from ..exceptions import ConfigError, SimulationError
 from ..gains import Gains
 from ..obstacles import Wall
 from ..robot import Robot
 from ..se3 import error_vector, make_pose
 from ..simulation.continuous import Simulation
+from ..simulation.rendered import Occluder, RenderedView, marker_points, scene_parts
 from ..simulation.result import Result
 from ..target import CircleMotion, LineMotion, StaticMotion, check_feature_points
 from ..target import Motion as TargetMotion
@@ -138,6 +139,117 @@ def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
     )
 
 
+def sensor_size(cam):
+    """The sensor (width, height) [m]: ``camera.image_size``, or for the rendered camera its
+    resolution times its pixel size (so features leave the image where the pixels end)."""
+    if cam.model != "rendered":
+        return cam.image_size
+    pixel = cam.sensor_pixel_size()
+    return [pixel * cam.resolution[0], pixel * cam.resolution[1]]
+
+
+def build_marker(cfg):
+    """The fiducial of ``target.marker`` (``vision.marker.Marker``), or None."""
+    spec = cfg.target.marker
+    if spec is None:
+        return None
+    from ..vision.marker import Marker
+
+    with wrap_errors("target.marker"):
+        return Marker(spec.family, spec.id, spec.size)
+
+
+def facing_for(optical_axis: str) -> str:
+    """The object-frame side the marker is printed on: the one that faces a camera looking
+    along ``optical_axis`` at the target in its reference orientation (the object's z axis
+    along the camera's)."""
+    return "-z" if optical_axis == "+z" else "+z"
+
+
+def build_torque_limits(spec, robot: Robot):
+    """|tau| limits (n,) [N m] of ``plant.torque_limits``, or None."""
+    if spec == "none":
+        return None
+    if spec == "model":
+        limits = np.asarray(robot.model.effortLimit, dtype=float)
+        bad = [name for name, v in zip(robot.joint_velocity_names(), limits, strict=True) if not (0 < v < math.inf)]
+        if bad:
+            raise ConfigError(
+                f"plant.torque_limits: the URDF of {robot.name} gives no usable effort limit for "
+                f"{', '.join(bad)} (0 or missing); give {robot.nv} numbers instead of model"
+            )
+        return limits
+    if len(spec) != robot.nv:
+        raise ConfigError(f"plant.torque_limits: expected {robot.nv} numbers for {robot.name}, got {len(spec)}")
+    return np.asarray(spec, dtype=float)
+
+
+def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
+    """(the MuJoCo arm as plant or None, the rendered view or None) of ``plant`` and ``camera``.
+
+    The MuJoCo plant and the rendered camera share one compiled model: the arm from its URDF,
+    the walls, and (for the camera) the marker, the eye camera, lights and occluders.
+    """
+    plant, cam = cfg.plant, cfg.camera
+    rendered = cam.model == "rendered"
+    if plant.engine != "mujoco" and not rendered:
+        return None, None
+    from ..physics.mujoco_model import build_mujoco_arm
+
+    intrinsics = scene = None
+    if rendered:
+        from ..vision.intrinsics import Intrinsics
+
+        with wrap_errors("camera"):
+            intrinsics = Intrinsics(cam.focal_length, cam.sensor_pixel_size(), cam.resolution, cam.optical_axis)
+        occluders = [Occluder(o.size, o.depth, o.start, o.end, o.start_offset, o.end_offset) for o in cfg.occluders]
+        scene = scene_parts(marker, intrinsics, occluders)
+    engine = plant.engine == "mujoco"
+    terms = {key: 0.0 for key in ("joint_damping", "joint_friction", "armature")}
+    if engine:
+        for key in terms:
+            value = terms[key] = getattr(plant, key)
+            if isinstance(value, list) and len(value) != robot.nv:
+                raise ConfigError(
+                    f"plant.{key}: expected a number or {robot.nv} numbers for {robot.name}, got {len(value)}"
+                )
+    with wrap_errors("plant"):
+        arm = build_mujoco_arm(
+            robot,
+            **terms,
+            mass_scale=mass_scale,
+            walls=obstacles,
+            timestep=cfg.simulation.dt,
+            scene=scene or (),
+        )
+    view = None
+    if rendered:
+        with wrap_errors("camera"):
+            view = RenderedView(
+                arm,
+                intrinsics,
+                marker,
+                facing=facing_for(cam.optical_axis),
+                occluders=occluders,
+                exposure_noise=cam.exposure_noise,
+                lighting=[(c.time, c.scale) for c in cam.lighting],
+                seed=cfg.simulation.seed,
+            )
+    return (arm if engine else None), view
+
+
+def check_marker_in_view(view, robot: Robot, q0, object_pose, points, camera) -> None:
+    """Refuse a start where the rendered camera does not find the marker (before any run)."""
+    g_wc = robot.camera_pose(q0)
+    ideal = camera.project_pose(object_pose, points)
+    if not view.detects(q0, g_wc, g_wc * object_pose, ideal):
+        raise ConfigError(
+            "target.marker: the marker is not detected in the image rendered at q0 (target at "
+            f"{np.round(object_pose.translation, 3).tolist()} m in the camera frame); bring it "
+            "nearer, make it larger (size) or put it inside the image"
+        )
+
+
 def build_disturbance(spec, n: int) -> Callable[[float], np.ndarray] | None:
     """tau_d(t) (n,) [N m] of ``disturbance``: constant or step on [start, end), or a sinusoid."""
     if spec.type == "none":
@@ -177,10 +289,14 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     cfg = as_config(config, overrides)
     robot = build_robot(cfg)
     cam = cfg.camera
+    marker = build_marker(cfg)
     with wrap_errors("camera"):
-        camera = PinholeCamera(cam.focal_length, cam.optical_axis, cam.image_size)
-    with wrap_errors("target.points"):
-        points = check_feature_points(cfg.target.points)
+        camera = PinholeCamera(cam.focal_length, cam.optical_axis, sensor_size(cam))
+    with wrap_errors("target.marker" if marker is not None else "target.points"):
+        if marker is not None:
+            points = check_feature_points(marker_points(marker, facing_for(cam.optical_axis)))
+        else:
+            points = check_feature_points(cfg.target.points)
     est = cfg.estimator
     with wrap_errors("estimator"):
         if est.type == "image":
@@ -250,7 +366,11 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             camera.check_view(g, points, what)
             robot.check_task_plane(error_vector(d_inv * g), f"{what} (relative to the reference)")
     sim = cfg.simulation
-    plant = build_plant(robot, cfg.robot.plant_mass_scale)
+    mass_scale = cfg.plant.mass_scale * cfg.robot.plant_mass_scale  # one of them is 1 (validated)
+    plant = build_plant(robot, mass_scale)
+    mujoco_arm, view = build_mujoco(cfg, robot, obstacles, marker, mass_scale)
+    if view is not None:
+        check_marker_in_view(view, robot, q0, object_pose, points, camera)
     with wrap_errors("simulation"):
         simulation = Simulation(
             robot,
@@ -276,6 +396,9 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             seed=sim.seed,
             feature_loss_timeout=sim.feature_loss_timeout,
             latency_compensation=cam.latency_compensation,
+            mujoco_arm=mujoco_arm,
+            torque_limits=build_torque_limits(cfg.plant.torque_limits, robot),
+            view=view,
         )
     return Experiment(
         cfg,

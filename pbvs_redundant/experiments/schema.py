@@ -82,6 +82,16 @@ SECONDARY_TYPES = (
 #: ``disturbance.type``: tau_d(t) as ``build.build_disturbance`` makes it.
 DISTURBANCE_TYPES = ("none", "constant", "sinusoid", "step")
 OBSTACLE_TYPES = (Wall.kind,)
+#: ``plant.engine``: what integrates the arm's motion (the controller always uses Pinocchio).
+PLANT_ENGINES = ("pinocchio", "mujoco")
+#: ``camera.model``: the pinhole projection of the points, or MuJoCo-rendered pixels and a detector.
+CAMERA_MODELS = ("ideal", "rendered")
+#: ``plant.torque_limits`` words: the URDF's effort limits, or none.
+TORQUE_LIMIT_WORDS = ("model", "none")
+#: ``plant.joint_damping`` / ``joint_friction``: the word for "the URDF's <dynamics> values".
+URDF_VALUES = "urdf"
+#: ``camera.resolution`` when it is left out [px].
+DEFAULT_RESOLUTION = [640, 480]
 
 #: Feature points used when ``target.points`` is omitted: a 0.1 m square [m].
 DEFAULT_POINTS = [[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]]
@@ -435,6 +445,18 @@ class RobotConfig(Section):
         return [k for k in type(self).model_fields if k != drop]
 
 
+#: The rendered camera's pixel side when neither ``pixel_size`` nor ``image_size`` is given [m]:
+#: 640 of them make the 8.8 mm width of a 2/3" sensor.
+DEFAULT_PIXEL_SIZE = 1.375e-5
+
+
+class LightingChange(Section):
+    """From ``time`` on, the rendered image's pixel values times ``scale``."""
+
+    time: Annotated[NonNegative, Field(description="[s]")]
+    scale: Annotated[Positive, Field(description="factor on every pixel value")]
+
+
 class CameraConfig(Section):
     """The pinhole camera; ``rate``, ``latency``, ``pixel_noise`` and ``latency_compensation``
     act only in the sampled mode."""
@@ -474,6 +496,67 @@ class CameraConfig(Section):
             "(timestamped images); `false`: an image counts as current when it arrives"
         ),
     ] = False
+    model: Annotated[
+        Choice(CAMERA_MODELS),
+        Field(
+            description="`ideal`: the pinhole projection of `target.points`; `rendered`: images "
+            "rendered offscreen by MuJoCo (EGL, OSMesa as fallback; `MUJOCO_GL` honoured) and the "
+            "corners of `target.marker` found in them by OpenCV (sampled mode only)"
+        ),
+    ] = "ideal"
+    resolution: Annotated[
+        Annotated[list[int], Len(2, 2), _check(vector, size=2, positive=True)],
+        Doc("2 positive integers", "`[640, 480]`"),
+        Field(description="rendered camera: width and height [px]"),
+    ] = DEFAULT_RESOLUTION
+    pixel_size: Annotated[
+        Positive | None,
+        Doc("positive number", "`image_size` / `resolution`, else 1.375e-5"),
+        Field(
+            description="rendered camera: the side of one pixel on the sensor [m]; with "
+            "`focal_length` it fixes the intrinsics (f / pixel_size pixels)"
+        ),
+    ] = None
+    exposure_noise: Annotated[
+        NonNegative,
+        Field(
+            description="rendered camera: standard deviation of Gaussian noise on each pixel "
+            "value [grey levels of 255], seeded by `simulation.seed`"
+        ),
+    ] = 0.0
+    lighting: Annotated[
+        list[LightingChange],
+        Doc("list of `{time, scale}`"),
+        Field(
+            description="rendered camera: exposure changes; from `time` [s] on, every pixel value "
+            "is multiplied by `scale` (clipped to 255)"
+        ),
+    ] = []
+
+    @field_validator("resolution", mode="before")
+    @classmethod
+    def _whole_pixels(cls, value):
+        value = vector(value, size=2, positive=True, what="positive integers")
+        for i, v in enumerate(value):
+            if not float(v).is_integer():
+                raise Invalid(f"expected a whole number of pixels, got {v}", (i,))
+        return [int(v) for v in value]
+
+    @field_validator("lighting")
+    @classmethod
+    def _in_time_order(cls, changes):
+        times = [c.time for c in changes]
+        if times != sorted(times):
+            raise Invalid(f"expected the changes in time order, got times {times}")
+        return changes
+
+    def sensor_pixel_size(self) -> float:
+        """The pixel side [m] of the rendered camera: given, or the sensor over the resolution."""
+        if self.pixel_size is not None:
+            return self.pixel_size
+        if self.image_size is not None:
+            return self.image_size[0] / self.resolution[0]
+        return DEFAULT_PIXEL_SIZE
 
 
 def _duration_field():
@@ -543,19 +626,42 @@ def _tagged(types: tuple[str, ...], classes: tuple, default: str, what: str):
 Motion = _tagged(MOTION_TYPES, (StaticMotion, LineMotion, CircleMotion), "static", "mapping")
 
 
+class MarkerConfig(Section):
+    """A square fiducial printed on the target's z = 0 plane, centred on its origin."""
+
+    family: Annotated[
+        Text,
+        Field(
+            description="`tag36h11` (AprilTag) or an ArUco dictionary such as `aruco_4x4_50`; "
+            "the valid names are listed when one is refused"
+        ),
+    ]
+    id: Annotated[NonNegativeInt, Field(description="the marker's id in its family")] = 0
+    size: Annotated[Positive, Field(description="side of the black square [m]")] = 0.1
+
+
 class TargetConfig(Section):
-    """The target object: feature points, pose at t = 0, motion."""
+    """The target object: feature points (or a fiducial marker), pose at t = 0, motion."""
 
     points: Annotated[
-        list[Annotated[list[float], Len(3, 3)]],
+        list[Annotated[list[float], Len(3, 3)]] | None,
         Len(4),
         _check(_points),
         Doc(
             "list of >= 4 `[x, y, z]`",
-            "a 0.1 m square `[[0.05, 0.05, 0], [-0.05, 0.05, 0], [-0.05, -0.05, 0], [0.05, -0.05, 0]]`",
+            "a 0.1 m square `[[0.05, 0.05, 0], [-0.05, 0.05, 0], [-0.05, -0.05, 0], [0.05, -0.05, 0]]`; "
+            "with `marker`, its four corners",
         ),
         Field(description="feature points in the object frame [m]; distinct, not collinear"),
-    ] = DEFAULT_POINTS
+    ] = None
+    marker: Annotated[
+        MarkerConfig | None,
+        Doc("mapping or null"),
+        Field(
+            description="a fiducial on the target: its four corners are the feature points (needed "
+            "by `camera.model: rendered`)"
+        ),
+    ] = None
     # None only until ExperimentConfig fills it in: the reference pose.
     initial_pose: Annotated[
         Pose,
@@ -571,6 +677,18 @@ class TargetConfig(Section):
         Doc(default="`{type: static}`"),
         Field(description="how the target moves in the world, below"),
     ] = StaticMotion()
+
+    @classmethod
+    def _fill(cls, data: dict) -> dict:
+        if data.get("marker") is not None and "points" in data:
+            raise Invalid(
+                "the marker's four corners are the feature points; give target.points or "
+                "target.marker, not both",
+                ("points",),
+            )
+        if data.get("marker") is None and "points" not in data:
+            data["points"] = DEFAULT_POINTS
+        return data
 
 
 class EstimatorConfig(Section):
@@ -886,12 +1004,134 @@ class SimulationConfig(Section):
         return self
 
 
+class OccluderConfig(Section):
+    """A box that crosses the camera's line of sight: in the camera frame, at ``depth`` along
+    the optical axis, its centre moves from ``start_offset`` to ``end_offset`` (lateral x, y)
+    between ``start`` and ``end``; outside that window it is out of sight."""
+
+    size: Annotated[
+        list[_PositiveFloat],
+        Len(3, 3),
+        _check(vector, size=3, positive=True),
+        Doc("3 positive numbers"),
+        Field(description="full side lengths of the box [m], camera frame"),
+    ] = [0.1, 0.1, 0.01]
+    depth: Annotated[Positive, Field(description="distance along the optical axis [m]")] = 0.25
+    start: Annotated[NonNegative, Field(description="it enters the sweep at this time [s]")]
+    end: Annotated[Positive, Field(description="it leaves the sweep at this time [s]")]
+    start_offset: Annotated[
+        list[float], Len(2, 2), _check(vector, size=2), Doc("2 numbers"),
+        Field(description="lateral camera-frame position (x, y) at `start` [m]"),
+    ] = [-0.2, 0.0]
+    end_offset: Annotated[
+        list[float], Len(2, 2), _check(vector, size=2), Doc("2 numbers"),
+        Field(description="lateral camera-frame position (x, y) at `end` [m]"),
+    ] = [0.2, 0.0]
+
+    @model_validator(mode="after")
+    def _end_after_start(self):
+        if self.end <= self.start:
+            raise Invalid(f"expected a time after start = {self.start} s, got {self.end}", ("end",))
+        return self
+
+
+def _per_joint(value, *, words=()):
+    """A number >= 0 (every joint), n numbers >= 0, or one of ``words``."""
+    if isinstance(value, str) and value in words:
+        return value
+    if isinstance(value, str) and words:
+        try:
+            return vector(value, scalar=True, nonnegative=True)
+        except Invalid:
+            raise Invalid(f"expected a number >= 0, a list of them or {' or '.join(words)}, got {describe(value)}") from None
+    return vector(value, scalar=True, nonnegative=True)
+
+
+_PerJoint = Annotated[
+    Union[float, list[float]], _check(_per_joint), Doc("number or n numbers")  # noqa: UP007
+]
+_PerJointOrUrdf = Annotated[
+    Union[Literal["urdf"], float, list[float]],  # noqa: UP007
+    _check(_per_joint, words=(URDF_VALUES,)),
+    Doc("number, n numbers or `urdf`"),
+]
+
+
+def _torque_limits(value):
+    if isinstance(value, str):
+        return text(value, choices=TORQUE_LIMIT_WORDS)
+    return vector(value, positive=True)
+
+
+class PlantConfig(Section):
+    """The simulated arm: which engine moves it, and what the controller's model leaves out."""
+
+    engine: Annotated[
+        Choice(PLANT_ENGINES),
+        Field(
+            description="`pinocchio`: the controller's own dynamics (19) by RK4; `mujoco`: MuJoCo "
+            "compiles the same URDF and integrates it (RK4 at `simulation.dt`, contact with the "
+            "walls, joint limits), the controller running at `simulation.control_period` with a "
+            "zero-order hold (the sampled loop)"
+        ),
+    ] = "pinocchio"
+    joint_damping: Annotated[
+        _PerJointOrUrdf,
+        Field(description="viscous joint damping [N m s/rad]; `urdf`: the URDF's `<dynamics damping>`"),
+    ] = 0.0
+    joint_friction: Annotated[
+        _PerJointOrUrdf,
+        Field(
+            description="Coulomb joint friction (MuJoCo's frictionloss) [N m]; `urdf`: the URDF's "
+            "`<dynamics friction>`"
+        ),
+    ] = 0.0
+    armature: Annotated[
+        _PerJoint, Field(description="rotor inertia added on each joint [kg m^2]")
+    ] = 0.0
+    torque_limits: Annotated[
+        Union[Literal[TORQUE_LIMIT_WORDS], list[float]],  # noqa: UP007
+        _check(_torque_limits),
+        Doc("`model`, `none` or n positive numbers"),
+        Field(
+            description="saturation of the commanded torque [N m]: `model` the URDF's effort "
+            "limits; the commanded and the applied torque are both recorded"
+        ),
+    ] = "none"
+    mass_scale: Annotated[
+        Positive,
+        Field(
+            description="every link inertia of the simulated arm times this (the controller keeps "
+            "the nominal model); `robot.plant_mass_scale` is the same key, kept for old configs"
+        ),
+    ] = 1.0
+
+    def needs_mujoco(self) -> list[str]:
+        """The keys set here that only the MuJoCo engine models."""
+        return [
+            key
+            for key in ("joint_damping", "joint_friction", "armature")
+            if getattr(self, key) not in (0.0, [])
+            and not (isinstance(getattr(self, key), list) and not any(getattr(self, key)))
+        ]
+
+
 #: Camera keys that act only in the sampled mode, with the value that means "not used".
-SAMPLED_CAMERA_KEYS = {"rate": None, "latency": 0.0, "pixel_noise": 0.0, "latency_compensation": False}
+SAMPLED_CAMERA_KEYS = {
+    "rate": None,
+    "latency": 0.0,
+    "pixel_noise": 0.0,
+    "latency_compensation": False,
+    "model": "ideal",
+    "exposure_noise": 0.0,
+    "lighting": [],
+}
+#: Camera keys that act only with ``camera.model: rendered``, with the value that means "not used".
+RENDERED_CAMERA_KEYS = {"exposure_noise": 0.0, "lighting": [], "pixel_size": None}
 
 #: Sections that may be left out (or given empty): each takes its defaults.
 _OPTIONAL_SECTIONS = ("camera", "target", "estimator", "controller", "secondary", "obstacles",
-                      "disturbance", "simulation")
+                      "disturbance", "plant", "occluders", "simulation")
 
 
 class ExperimentConfig(Section):
@@ -948,6 +1188,16 @@ class ExperimentConfig(Section):
         Doc(default="`{type: none}`"),
         Field(description="joint torque disturbance tau_d of (19)"),
     ] = NoDisturbance()
+    plant: Annotated[
+        PlantConfig,
+        Doc(default="see below"),
+        Field(default_factory=PlantConfig, description="the simulated arm: engine, friction, limits"),
+    ]
+    occluders: Annotated[
+        list[OccluderConfig],
+        Doc("list"),
+        Field(description="boxes that cross the rendered camera's line of sight"),
+    ] = []
     simulation: Annotated[
         SimulationConfig,
         Doc(default="see below"),
@@ -975,9 +1225,57 @@ class ExperimentConfig(Section):
             pose = data[key].get("initial_pose") if key in data else pose
         return data
 
+    def _plant_and_pixels(self):
+        """The checks of ``plant``, the rendered camera, the marker and the occluders."""
+        plant, cam, sim = self.plant, self.camera, self.simulation
+        if plant.engine == "pinocchio":
+            for key in plant.needs_mujoco():
+                raise Invalid("needs plant.engine: mujoco (the Pinocchio plant has no such term)", ("plant", key))
+        if plant.mass_scale != 1.0 and self.robot.plant_mass_scale != 1.0:
+            raise Invalid(
+                "give the plant's mass scale once: plant.mass_scale (robot.plant_mass_scale is its old name)",
+                ("plant", "mass_scale"),
+            )
+        if cam.model != "rendered":
+            for key, unused in RENDERED_CAMERA_KEYS.items():
+                if getattr(cam, key) != unused:
+                    raise Invalid("acts only with camera.model: rendered", ("camera", key))
+            if self.occluders:
+                raise Invalid("occluders are drawn only by camera.model: rendered", ("occluders",))
+        else:
+            if self.target.marker is None:
+                raise Invalid(
+                    "the rendered camera finds a fiducial marker: give target.marker "
+                    "(e.g. {family: tag36h11, id: 0, size: 0.1})",
+                    ("target", "marker"),
+                )
+            if cam.image_size is not None and cam.pixel_size is not None:
+                width, height = (cam.pixel_size * r for r in cam.resolution)
+                if not (math.isclose(width, cam.image_size[0], rel_tol=1e-6) and math.isclose(height, cam.image_size[1], rel_tol=1e-6)):
+                    raise Invalid(
+                        f"camera.resolution {cam.resolution} px of {cam.pixel_size:g} m make a "
+                        f"{width:.6g} x {height:.6g} m sensor, not {cam.image_size}; give image_size "
+                        "or pixel_size, or both consistent",
+                        ("camera", "image_size"),
+                    )
+        needs = [key for key, on in (("plant.engine: mujoco", plant.engine == "mujoco"),
+                                     ("camera.model: rendered", cam.model == "rendered")) if on]
+        if needs and sim.mode == "continuous":
+            if "mode" in sim.model_fields_set:
+                raise Invalid(
+                    f"{needs[0]} runs the sampled loop (the law every control_period, its torque "
+                    "held); give simulation.mode: sampled or leave mode out",
+                    ("simulation", "mode"),
+                )
+            sim = sim.model_copy(update={"mode": "sampled"})
+            return self.model_copy(update={"simulation": sim})
+        return self
+
     @model_validator(mode="after")
     def _modes(self):
-        """Keys that act only in the sampled mode are refused in the continuous one."""
+        """Keys that act only in the sampled mode are refused in the continuous one; the MuJoCo
+        plant and the rendered camera run the sampled loop (its default then)."""
+        self = self._plant_and_pixels()
         sim, cam = self.simulation, self.camera
         if sim.mode == "continuous":
             for key, unused in SAMPLED_CAMERA_KEYS.items():

@@ -28,6 +28,7 @@ from ..target import Motion, StaticMotion, check_feature_points
 from ..tasks import JointLimitObjective
 from . import compiled as compiled_loop
 from .recorder import Recorder, progress_bar
+from .plants import MujocoPlant, PinocchioPlant, TorqueLimits
 from .result import Result
 from .sampled import SampledCamera, run_sampled
 from .stops import STOPPING, deferred_interrupts, finish, stop_status
@@ -82,6 +83,13 @@ class Simulation:
         feature_loss_timeout: Sampled mode: stop with FeatureLossError once fewer than 4
             features have been visible for longer than this [s].
         latency_compensation: Sampled mode: anchor each image at its capture time.
+        mujoco_arm: Sampled mode: the arm compiled by MuJoCo (``physics.build_mujoco_arm``,
+            its timestep dt) as the plant, instead of RK4 on ``plant``'s dynamics (which
+            still gives the energy floor of the divergence test).
+        torque_limits: Sampled mode: |tau_i| <= limit_i [N m] (n,) applied to the commanded
+            torque (saturation), or None.
+        view: Sampled mode: a ``RenderedView`` (simulation/rendered.py): features are the
+            marker corners detected in rendered images instead of the pinhole projection.
     """
 
     def __init__(
@@ -112,6 +120,9 @@ class Simulation:
         seed: int = 0,
         feature_loss_timeout: float = 0.1,
         latency_compensation: bool = False,
+        mujoco_arm=None,
+        torque_limits=None,
+        view=None,
     ):
         self.robot = robot
         self.plant = plant or robot
@@ -140,6 +151,12 @@ class Simulation:
         self.record_every = int(record_every)
         if self.record_every < 1:
             raise StateError(f"record_every must be a positive integer, got {record_every}")
+        self.mujoco_arm = mujoco_arm
+        self.view = view
+        if (mujoco_arm is not None or view is not None or torque_limits is not None) and mode != "sampled":
+            what = "mujoco_arm" if mujoco_arm is not None else "view" if view is not None else "torque_limits"
+            raise StateError(f"{what} needs mode='sampled' (the law every control_period, its torque held)")
+        self.torque_limits = TorqueLimits(torque_limits, robot.nv)
         self.velocity_limit = float(velocity_limit)
         self.energy_factor = float(energy_factor)
         self.condition_warning = float(condition_warning)
@@ -210,7 +227,14 @@ class Simulation:
             seed,
             exact=isinstance(self.controller.estimator, ExactEstimator),
             latency_compensation=compensation,
+            view=self.view,
         )
+
+    def sampled_plant(self):
+        """A fresh plant for one sampled run: MuJoCo's arm, or RK4 on ``plant``'s dynamics."""
+        if self.mujoco_arm is not None:
+            return MujocoPlant(self.mujoco_arm, self.disturbance)
+        return PinocchioPlant(self.plant, self.disturbance)
 
     @property
     def static_target(self) -> bool:

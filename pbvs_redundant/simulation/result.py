@@ -15,6 +15,10 @@ __all__ = ["Result"]
 #: Status of a result: ran to the end, or stopped early with the recorded prefix kept
 #: (``target_lost``: the sampled camera saw too few features for too long).
 STATUSES = ("complete", "diverged", "singular", "interrupted", "failed", "target_lost")
+#: Arrays named ``image_*`` have one row per camera image (the rendered camera), not per sample;
+#: ``image_time`` holds the capture times.
+IMAGE_PREFIX = "image_"
+IMAGE_TIME = "image_time"
 
 
 class Result:
@@ -26,7 +30,11 @@ class Result:
         manipulability, condition_number, objective (N,); g_co, g_co_est (N, 4, 4);
         features, features_est (N, k, 2); min_obstacle_distance (N,) with obstacles.
         Sampled mode: visible_features, image_age [s] (N,); features_measured (N, k, 2),
-        NaN for dropped points.
+        NaN for dropped points; tau_applied (N, n) (tau after the torque limits),
+        contact_force (N,) [N].
+        Rendered camera, one row per image (I images): image_time (I,) [s], image_detected
+        (I,), image_features (I, k, 2) (NaN where not detected), image_ideal_features
+        (I, k, 2) (the pinhole projection) [m].
 
     Attributes:
         metadata: Free-form dict (robot, gains, wall time, ...), saved as JSON.
@@ -212,6 +220,9 @@ class Result:
             out["images"] = int(self.metadata.get("images", 0))
             out["usable_images"] = int(self.metadata["usable_images"])
             out["longest_image_gap"] = float(self.metadata.get("longest_image_gap", nan))
+        for key in SAMPLED_METRICS:  # the plant's and the rendered camera's
+            if key in self.metadata:
+                out[key] = _float(self.metadata[key])
         if "wall_time" in self.metadata:
             out["wall_time"] = float(self.metadata["wall_time"])
         if self.message:
@@ -302,6 +313,17 @@ class Result:
         return f"Result({span}, status={self.status!r})"
 
 
+#: Metrics the sampled loop stores in the metadata: the plant's (torque saturation, contact)
+#: and the rendered camera's (detection, corner error against the pinhole projection).
+SAMPLED_METRICS = (
+    "saturated_fraction",
+    "max_contact_force",
+    "detection_rate",
+    "median_feature_error_px",
+    "max_feature_error_px",
+)
+
+
 def _no_motion(ext: dict) -> bool:
     """Whether the run-wide extrema ``ext`` saw no integration step."""
     return not ext.get("evaluations") or not ext.get("time", 0.0) > 0.0
@@ -352,7 +374,15 @@ def _load_arrays(path: str) -> dict[str, np.ndarray]:
     if t is None or t.ndim != 1:
         got = "no array t" if t is None else f"t of shape {t.shape}"
         raise ResultError(f"{path}: expected the sample times t (N,), found {got}")
+    images = arrays.get(IMAGE_TIME)
     for key, value in arrays.items():
+        if key.startswith(IMAGE_PREFIX):  # one row per camera image, not per sample
+            if images is None or value.ndim == 0 or value.shape[0] != len(images):
+                raise ResultError(
+                    f"{path}: array {key!r} has shape {value.shape}, expected one row per camera "
+                    f"image (as {IMAGE_TIME})"
+                )
+            continue
         if value.ndim == 0 or value.shape[0] != len(t):
             raise ResultError(
                 f"{path}: array {key!r} has shape {value.shape}, expected {len(t)} samples "

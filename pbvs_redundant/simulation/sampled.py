@@ -92,6 +92,8 @@ class SampledCamera:
         seed: Seed of the noise.
         exact: True for the exact estimator (the image carries the true pose; no noise).
         latency_compensation: Anchor each image with the camera pose at its capture.
+        view: A ``RenderedView``: each image is rendered and its features are the detected
+            marker corners (all or none), the pinhole projection kept for comparison.
     """
 
     def __init__(
@@ -104,6 +106,7 @@ class SampledCamera:
         seed: int = 0,
         exact: bool = False,
         latency_compensation: bool = False,
+        view=None,
     ):
         self.camera = camera
         self.points = np.asarray(points, dtype=float)
@@ -120,6 +123,7 @@ class SampledCamera:
         self.seed = int(seed)
         self.exact = bool(exact)
         self.latency_compensation = bool(latency_compensation)
+        self.view = view
         self._homogeneous = np.hstack([self.points, np.ones((self.k, 1))])
         self._fitters: dict[bytes, ImageEstimator] = {}
         self.reset()
@@ -144,14 +148,17 @@ class SampledCamera:
         self.problem: str | None = None
         self.events: list[dict] = []
         self._visible = np.ones(self.k, dtype=bool)
+        if self.view is not None:
+            self.view.reset()
 
     # ------------------------------------------------------------------ capture
     def due(self, t: float, step: float) -> bool:
         """Whether an image is to be taken at plant time t (grid spacing ``step``)."""
         return t >= self.next_capture - 0.5 * step
 
-    def capture(self, t: float, object_pose: pin.SE3, camera_pose: pin.SE3) -> None:
-        """Take the image due at t from the true g_co and g_wc; schedule the next one."""
+    def capture(self, t: float, object_pose: pin.SE3, camera_pose: pin.SE3, q=None) -> None:
+        """Take the image due at t from the true g_co and g_wc (and the joints q, which the
+        rendered view draws); schedule the next one."""
         H = object_pose.homogeneous
         pc = self._homogeneous @ H[:3].T
         depth = self.camera.depths(pc)
@@ -162,23 +169,29 @@ class SampledCamera:
         if self.camera.image_size is not None:
             half = 0.5 * self.camera.image_size
             inside[front] = np.all(np.abs(features[front]) <= half, axis=1)
+        lost_reason = None
+        if self.view is not None:
+            ideal = np.where(inside[:, None], features, np.nan)
+            features = self.view.look(t, q, camera_pose, camera_pose * object_pose, ideal)
+            inside = np.all(np.isfinite(features), axis=1)
+            lost_reason = "marker not detected"
         if self.pixel_noise > 0.0 and not self.exact:
             noise = self.rng.standard_normal((self.k, 2)) * self.pixel_noise
             features = features + noise
         features[~inside] = np.nan
-        self._record_visibility(t, inside, front)
+        self._record_visibility(t, inside, front, lost_reason)
         self.queue.append(
             Image(t, t + self.latency, features, inside, pin.SE3(object_pose), pin.SE3(camera_pose))
         )
         self.captures += 1
         self.next_capture = self.captures * self.period
 
-    def _record_visibility(self, t: float, visible: np.ndarray, front: np.ndarray) -> None:
+    def _record_visibility(self, t: float, visible: np.ndarray, front: np.ndarray, lost_reason=None) -> None:
         for i in np.nonzero(visible != self._visible)[0]:
             if visible[i]:
                 event = {"t": round(t, 9), "point": int(i), "event": "regained"}
             else:
-                reason = "behind the camera" if not front[i] else "outside the image"
+                reason = "behind the camera" if not front[i] else lost_reason or "outside the image"
                 event = {"t": round(t, 9), "point": int(i), "event": "lost", "reason": reason}
             self.events.append(event)
         self._visible = visible.copy()
@@ -278,6 +291,11 @@ class SampledCamera:
             f"{self.rate:g} Hz)"
         )
 
+    def finish(self, result) -> None:
+        """Put what the rendered view recorded per image into ``result`` (nothing without one)."""
+        if self.view is not None:
+            self.view.finish(result)
+
     def image_age(self, t: float) -> float:
         """Time since the capture of the image the prediction comes from [s] (NaN: none)."""
         return float("nan") if self.current is None else t - self.current.capture_time
@@ -299,9 +317,8 @@ def run_sampled(sim, progress=False):
     from .recorder import Recorder, progress_bar
     from .stops import STOPPING, deferred_interrupts, finish, stop_status
 
-    robot, plant, controller = sim.robot, sim.plant, sim.controller
+    robot, controller = sim.robot, sim.controller
     cam: SampledCamera = sim.sampled_camera
-    model = robot.model
     T, n_sub, h = sim.control_period, sim.substeps, sim.dt
     steps = sim.control_steps
     controller.reset()
@@ -311,12 +328,18 @@ def run_sampled(sim, progress=False):
         "visible_features": np.zeros(rec.a["t"].shape[0]),
         "image_age": np.zeros(rec.a["t"].shape[0]),
         "features_measured": np.zeros((rec.a["t"].shape[0], k_pts, 2)),
+        "tau_applied": np.zeros((rec.a["t"].shape[0], robot.nv)),
+        "contact_force": np.zeros(rec.a["t"].shape[0]),
     }
     q, dq, g = sim.q0.copy(), sim.dq0.copy(), pin.SE3(sim.estimate_pose)
     cam.reset(robot.camera_pose(sim.q0) * sim.estimate_pose)
     static = sim.static_target
     disturbance = sim.disturbance
-    zero = np.zeros(robot.nv)
+    plant = sim.sampled_plant()
+    plant.reset(q, dq)
+    limits = sim.torque_limits
+    saturated_steps = 0
+    max_contact = 0.0
     dissipated = supplied = supplied_abs = 0.0
     walls = bool(sim.obstacles)
     bar = progress_bar(progress, steps)
@@ -324,10 +347,6 @@ def run_sampled(sim, progress=False):
     V0 = None
     status, message, error = "complete", "", None
     k = 0
-
-    def accel(t, q_, dq_, tau):
-        tau_d = zero if disturbance is None else np.asarray(disturbance(t), float)
-        return plant.forward_dynamics(q_, dq_, tau + tau_d)
 
     interrupts = deferred_interrupts().start()
     try:
@@ -339,7 +358,7 @@ def run_sampled(sim, progress=False):
             g_wo = sim.motion.pose(t, sim.world_object_pose)
             g_co = g_wc.actInv(g_wo)
             if cam.due(t, h):
-                cam.capture(t, g_co, g_wc)
+                cam.capture(t, g_co, g_wc, q)
             cam.update(t, g_wc, g)
             lost = cam.watch(t)
             if lost > sim.feature_loss_timeout:
@@ -362,6 +381,8 @@ def run_sampled(sim, progress=False):
                 supply += estimation_supply(controller.gains, g_ee, V_wo)
             rec.track(t, q, dq, out, V, V - V0 + dissipated - supplied, g_co, g, g_wc)
             stop = sim.stop_reason(t, dq, V, V0, supplied_abs, out)
+            tau, saturated = limits.apply(out.torque)
+            saturated_steps += saturated
             if k % sim.record_every == 0 or k == steps or stop is not None:
                 i = rec.i
                 rec.record(t, q, dq, out, V, supply, dissipated, supplied, g_co, g, g_wc)
@@ -370,27 +391,22 @@ def run_sampled(sim, progress=False):
                 extra["features_measured"][i] = (
                     cam.current.features if cam.current is not None else np.nan
                 )
+                extra["tau_applied"][i] = tau
+                extra["contact_force"][i] = plant.contact_force()
             if stop is not None:
                 raise stop
             if k == steps:
                 break
-            tau = out.torque
             for i in range(n_sub):
                 ts = t + i * h
                 if i > 0 and cam.due(ts, h):
                     g_wc_s = robot.camera_pose(q)
                     cam.capture(
-                        ts, g_wc_s.actInv(sim.motion.pose(ts, sim.world_object_pose)), g_wc_s
+                        ts, g_wc_s.actInv(sim.motion.pose(ts, sim.world_object_pose)), g_wc_s, q
                     )
-                a1 = accel(ts, q, dq, tau)
-                dq2 = dq + 0.5 * h * a1
-                a2 = accel(ts + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq), dq2, tau)
-                dq3 = dq + 0.5 * h * a2
-                a3 = accel(ts + 0.5 * h, pin.integrate(model, q, 0.5 * h * dq2), dq3, tau)
-                dq4 = dq + h * a3
-                a4 = accel(ts + h, pin.integrate(model, q, h * dq3), dq4, tau)
-                q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
-                dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                plant.step(ts, tau, h)
+                q, dq = plant.q, plant.dq
+                max_contact = max(max_contact, plant.contact_force())
                 if not math.isfinite(float(q.sum()) + float(dq.sum())):
                     raise DivergenceError(
                         sim.divergence_message(ts + h, "the state became non-finite")
@@ -431,5 +447,11 @@ def run_sampled(sim, progress=False):
         # Measured as for feature_loss_timeout, up to where the run ended.
         longest_image_gap=max(cam.longest_gap, cam.lost_for(k * T)),
         events=list(cam.events),
+        plant_engine=plant.engine,
+        torque_limits=None if limits.limits is None else limits.limits.tolist(),
+        # Control instants whose commanded torque was clipped, of those evaluated.
+        saturated_fraction=saturated_steps / max(k + 1, 1),
+        max_contact_force=max_contact,
     )
+    cam.finish(result)
     return finish(result, status, message, error)
