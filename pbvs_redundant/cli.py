@@ -88,6 +88,12 @@ def _add_run(sub) -> None:
         help="also write animation.html, a self-contained meshcat animation of the run "
         "that opens offline",
     )
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="also write camera.mp4, what the rendered camera saw with the detected corners drawn "
+        "(needs camera.model: rendered)",
+    )
     _add_common(p)
     p.set_defaults(handler=_cmd_run)
 
@@ -99,6 +105,12 @@ def _write_outputs(args, result, robot, directory: str, experiment=None) -> dict
     metrics = write_run(result, directory, robot, figures=not args.no_figures)
     if getattr(args, "html", False) and experiment is not None:
         _write_html(result, experiment, os.path.join(directory, "animation.html"))
+    if getattr(args, "video", False) and experiment is not None:
+        from .visualization.video import VIDEO_NAME, write_video
+
+        view = experiment.simulation.view
+        if view.frames:
+            write_video(view.frames, os.path.join(directory, VIDEO_NAME), experiment.simulation.sampled_camera.rate)
     return metrics
 
 
@@ -140,6 +152,10 @@ def _cmd_run(args) -> int:
         raise InputError(str(exc)) from exc
     if getattr(args, "html", False):
         _check_viewer_dependency("--html")
+    if getattr(args, "video", False):
+        if experiment.simulation.view is None:
+            raise InputError("--video shows what the rendered camera saw: it needs camera.model: rendered")
+        experiment.simulation.view.keep_frames = True
     status, message = EXIT_OK, ""
     with atomic_directory(final, args.force) as staging:
         try:

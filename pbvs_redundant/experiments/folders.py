@@ -212,12 +212,19 @@ def write_run(result: Result, directory: str, robot=None, figures: bool = True) 
     return metrics
 
 
+#: "At rest": the last this many seconds of a run whose target stopped before them [s].
+REST_WINDOW = 1.0
+
+
 def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> dict:
     """The outcomes a tracking run is judged by, beyond ``Result.metrics``.
 
     Keys: ``max_control_error_while_moving`` (max |e_c| for settling_time <= t <= the time
     the target stops, or the end for a target that never stops; absent for a static target
-    or a run too short for the window) with its ``tracking_window`` [s];
+    or a run too short for the window) with its ``tracking_window`` [s], and the true
+    tracking error over that window (``max_/rms_tracking_error_while_moving`` [m],
+    ``max_/rms_tracking_rotation_error_while_moving`` [rad]) and over the last
+    ``REST_WINDOW`` s once the target has stopped (``..._at_rest``);
     ``joint_limits_violated`` (a limited joint left its range at some integration step;
     only for robots with joint limits); ``max_joint_torques`` (max |tau_i| per joint over
     every step [N m or N]). A run with no samples has only these two (from what it computed).
@@ -235,12 +242,30 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
             errors = np.linalg.norm(np.asarray(result["e_c"])[moving], axis=1)
             out["max_control_error_while_moving"] = float(np.max(errors))
             out["tracking_window"] = [float(settling_time), stop]
+            out.update(_true_errors(result, moving, "while_moving"))
+        rest = (t > stop) & (t >= end - REST_WINDOW)
+        if stop < end - REST_WINDOW and np.any(rest):
+            out.update(_true_errors(result, rest, "at_rest"))
     if "joint_limit_distance" in result:
         closest = extrema.get("min_joint_limit_distance", float("nan"))
         out["joint_limits_violated"] = bool(closest < 0.0) if closest == closest else None  # None: not known
     torques = extrema.get("max_joint_torques")
     if torques and not all(v != v for v in torques):
         out["max_joint_torques"] = [float(v) for v in torques]
+    return out
+
+
+def _true_errors(result: Result, window: np.ndarray, label: str) -> dict:
+    """Peak and RMS of the true tracking error g_d^-1 g_co (position [m], angle [rad]) over
+    the samples of ``window``, keyed ``..._<label>``."""
+    errors = result.tracking_errors()
+    if errors is None:
+        return {}
+    out = {}
+    for name, values in zip(("tracking_error", "tracking_rotation_error"), errors, strict=True):
+        values = values[window]
+        out[f"max_{name}_{label}"] = float(np.max(values))
+        out[f"rms_{name}_{label}"] = float(np.sqrt(np.mean(values**2)))
     return out
 
 
