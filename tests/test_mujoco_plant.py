@@ -368,8 +368,9 @@ def test_scene_geoms_touch_nothing():
     assert arm.model.geom_contype[prop] == 0 and arm.model.geom_conaffinity[prop] == 0
 
 
-def test_a_diverging_plant_raises_instead_of_resetting():
+def test_a_diverging_plant_raises_instead_of_resetting(tmp_path, monkeypatch):
     """MuJoCo resets a state whose acceleration is huge and goes on: the plant says so."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to MUJOCO_LOG.TXT in the working folder
     plant = MujocoPlant(build_quietly(load("planar4")))
     plant.reset([0.3, 0.0, 0.0, 0.0], np.zeros(4))
     with pytest.raises(pb.DivergenceError):
