@@ -197,6 +197,7 @@ def build_mujoco_arm(
     mass_scale = float(mass_scale)
     if not (math.isfinite(mass_scale) and mass_scale > 0.0):
         raise ModelError(f"mass_scale must be a positive number, got {mass_scale}")
+    timestep = float(timestep)
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise ModelError(f"timestep must be a positive number [s], got {timestep}")
     joint_names = tuple(robot.joint_names)
@@ -214,7 +215,7 @@ def build_mujoco_arm(
     # Pinocchio gives a link without <inertial> no mass: never infer one from its geoms.
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
-    spec.option.timestep = float(timestep)
+    spec.option.timestep = timestep
     spec.option.gravity = np.asarray(robot.model.gravity.linear, dtype=float)
 
     arm_geoms = _name_arm_geoms(spec)
@@ -230,7 +231,7 @@ def build_mujoco_arm(
     for geom in spec.geoms:
         if geom.name in wall_geoms:
             geom.contype, geom.conaffinity = WALL_CONTACT
-        elif geom.name in arm_geoms and arm_geoms[geom.name]:
+        elif arm_geoms.get(geom.name, False):
             geom.contype, geom.conaffinity = ARM_CONTACT
         else:
             geom.contype, geom.conaffinity = NO_CONTACT
