@@ -96,6 +96,8 @@ class MujocoPlant:
         ``mj_step`` MuJoCo's arrays hold the last RK4 stage's); ``mj_forward`` changes no state,
         and the next ``mj_step`` recomputes it anyway.
         """
+        if len(self.arm.wall_geom_ids) == 0:  # no wall, no contact: skip the recomputation
+            return 0.0
         mujoco.mj_forward(self.model, self.data)
         total = np.zeros(3)
         for i in range(self.data.ncon):
