@@ -216,3 +216,16 @@ def test_a_bad_camera_rate_is_a_state_error_naming_it(rate):
     # The package's error (as for camera_latency and pixel_noise), not a bare ValueError.
     with pytest.raises(pb.StateError, match=r"^camera_rate must be a positive number \[Hz\], got"):
         SampledCamera(pb.PinholeCamera(0.01), SQUARE, rate)
+
+
+def test_the_compiled_pose_fit_gives_the_numpy_run():
+    """The sampled camera fits poses with the compiled twin when the controller's step is
+    compiled: the run is the numpy run to rounding (noise and a camera slower than the law)."""
+    overrides = ["simulation.mode=sampled", "simulation.duration=0.3", "camera.rate=200", "camera.pixel_noise=7e-6"]
+    runs = []
+    for kernel in (True, False):
+        experiment = build_experiment(SIM1, overrides)
+        experiment.controller.use_kernel = kernel
+        runs.append(experiment.run())
+    assert np.max(np.abs(runs[0]["q"] - runs[1]["q"])) < 1e-9
+    assert np.max(np.abs(runs[0]["g_co_est"] - runs[1]["g_co_est"])) < 1e-9

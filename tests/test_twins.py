@@ -534,3 +534,32 @@ def _build_planar(planar):
     ctrl = pb.PassivityController(planar, gains, pb.make_pose([0, 0, -0.6]), pb.ExactEstimator())
     return ctrl, gains
 
+
+
+# ---------------------------------------------------------------------------- the pose fit
+def test_compiled_pose_fit_is_the_twin_of_the_sampled_cameras_fit():
+    """compiled.estimator.fit_pose against guess * ImageEstimator(10).error_pose: noisy
+    features, a guess off by centimetres and degrees, both optical axes, and a singular case."""
+    from pbvs_redundant.compiled.estimator import fit_pose
+    from pbvs_redundant.control.estimator import ImageEstimator
+    from pbvs_redundant.simulation.sampled import FIT_ITERATIONS
+
+    rng = np.random.default_rng(3)
+    points = np.array([[0.05, 0.05, 0], [-0.05, 0.05, 0], [-0.05, -0.05, 0], [0.05, -0.05, 0], [0.0, 0.02, 0.03]])
+    for axis, depth in (("+z", 0.5), ("-z", -0.8)):
+        camera = pb.PinholeCamera(0.01, axis)
+        fitter = ImageEstimator(camera, points, iterations=FIT_ITERATIONS)
+        for _ in range(20):
+            truth = pb.make_pose([*rng.uniform(-0.05, 0.05, 2), depth], rng.uniform(-0.2, 0.2, 3))
+            guess = truth * pin.exp6(np.concatenate([rng.uniform(-0.03, 0.03, 3), rng.uniform(-0.05, 0.05, 3)]))
+            features = camera.project_pose(truth, points) + rng.normal(0, 1e-6, (len(points), 2))
+            reference = guess * fitter.error_pose(features, guess)
+            points_h = fitter.feature_points
+            twin = fit_pose(features, points_h.homogeneous, points_h.minus_skew, 0.01, camera.sign,
+                            guess.homogeneous, fitter.iterations, fitter.tolerance)
+            assert np.max(np.abs(twin - reference.homogeneous)) < 1e-12
+    collinear = ImageEstimator(pb.PinholeCamera(0.01), points[:4], iterations=2).feature_points
+    same = np.zeros((4, 2))  # every point seen at the image centre: no pose fits
+    H = fit_pose(same, np.tile(collinear.homogeneous[:1], (4, 1)), np.tile(collinear.minus_skew[:1], (4, 1, 1)),
+                 0.01, 1.0, pb.make_pose([0, 0, 0.5]).homogeneous, 2, 1e-12)
+    assert H.shape == (0, 0)

@@ -70,11 +70,11 @@ def drop_stale_cache() -> bool:
 
 def _load() -> adapter.CompiledStep | None:
     """The compiled step, or None when numba is disabled (PBVS_NO_NUMBA)."""
-    from . import loop, step
+    from . import estimator, loop, step
 
     if not step.AVAILABLE:
         return None
-    return adapter.CompiledStep(step.controller_step, loop.forward_dynamics)
+    return adapter.CompiledStep(step.controller_step, loop.forward_dynamics, estimator.fit_pose)
 
 
 if importlib.util.find_spec("numba") is not None:

@@ -1,5 +1,5 @@
-"""Twin of ``ImageEstimator.estimation_error`` (control/estimator.py) with no refinement: the
-linearized image-based e_e of [4]."""
+"""Twins of control/estimator.py: ``ImageEstimator.estimation_error`` with no refinement (the
+linearized image-based e_e of [4]) and, with refinement, the sampled camera's pose fit."""
 
 from __future__ import annotations
 
@@ -7,21 +7,22 @@ import numpy as np
 
 from .jit import jit
 from .linalg import cho_solve, cholesky
-from .se3 import exp6_error
+from .se3 import exp6, exp6_error, times
 
-__all__ = ["estimation_error", "measure"]
+__all__ = ["estimation_error", "fit_pose", "gauss_newton_step", "measure", "normal_equations"]
 
 
 @jit
-def estimation_error(features, P_h, minus_skew, lam, sign, H):
-    """e_e = e(exp(xi^)), xi = (J_f^T J_f)^-1 J_f^T (f - f_bar) at the estimate H = g_bar (4, 4).
+def normal_equations(features, P_h, minus_skew, lam, sign, H):
+    """[J_f^T J_f | J_f^T (f - f_bar)] (6, 7) at the estimate H = g_bar (4, 4), as
+    ``ImageEstimator._step`` assembles it.
 
     ``features`` (k, 2) are the measured image points, P_h (k, 4) the object points
     (homogeneous), ``minus_skew`` (k, 3, 3) their -[p]x, lambda the focal length and ``sign``
-    +1 / -1 for a camera looking along +z / -z. An empty array when J_f^T J_f is singular.
+    +1 / -1 for a camera looking along +z / -z.
     """
     k = P_h.shape[0]
-    N = np.zeros((6, 7))  # [J_f^T J_f | J_f^T residual]
+    N = np.zeros((6, 7))
     row = np.empty(7)
     for i in range(k):
         p0, p1, p2, p3 = P_h[i, 0], P_h[i, 1], P_h[i, 2], P_h[i, 3]
@@ -43,11 +44,51 @@ def estimation_error(features, P_h, minus_skew, lam, sign, H):
                 ra = row[a]
                 for b in range(7):
                     N[a, b] += ra * row[b]
+    return N
+
+
+@jit
+def gauss_newton_step(features, P_h, minus_skew, lam, sign, H):
+    """xi (6,) solving J_f^T J_f xi = J_f^T (f - f_bar) at H; empty when J_f^T J_f is singular."""
+    N = normal_equations(features, P_h, minus_skew, lam, sign, H)
     L = cholesky(N[:, :6])
     if L.shape[0] == 0:
         return np.empty(0)
-    xi = cho_solve(L, N[:, 6:7])[:, 0]
+    return cho_solve(L, N[:, 6:7])[:, 0]
+
+
+@jit
+def estimation_error(features, P_h, minus_skew, lam, sign, H):
+    """e_e = e(exp(xi^)), xi = (J_f^T J_f)^-1 J_f^T (f - f_bar) at the estimate H = g_bar (4, 4)
+    (arguments as ``normal_equations``). An empty array when J_f^T J_f is singular."""
+    xi = gauss_newton_step(features, P_h, minus_skew, lam, sign, H)
+    if xi.shape[0] == 0:
+        return xi
     return exp6_error(xi)
+
+
+@jit
+def fit_pose(features, P_h, minus_skew, lam, sign, H_guess, iterations, tolerance):
+    """The pose g_co (4, 4) that fits the features: twin of ``guess * ImageEstimator(iterations,
+    tolerance).error_pose(features, guess)`` (the sampled camera's pose fit).
+
+    The linear step, then up to ``iterations`` Gauss-Newton steps, each applied as
+    H <- H exp(xi^), stopping after a step with |xi| < tolerance. An empty (0, 0) array when
+    a normal matrix is singular.
+    """
+    H = H_guess.copy()
+    E = np.empty((4, 4))
+    out = np.empty((4, 4))
+    for it in range(iterations + 1):
+        xi = gauss_newton_step(features, P_h, minus_skew, lam, sign, H)
+        if xi.shape[0] == 0:
+            return np.empty((0, 0))
+        exp6(xi, E)
+        times(H, E, out)
+        H[:, :] = out
+        if it > 0 and np.sqrt(np.sum(xi * xi)) < tolerance:
+            break
+    return H
 
 
 @jit

@@ -33,10 +33,14 @@ class CompiledStep(NamedTuple):
             of (23) + (31) written into ``out`` (``layout.output_layout``). M and M^-1 are read
             from their upper triangles; g_bar is 4x4; ``svd_start`` (m, m) is updated in place.
         forward_dynamics: ``forward_dynamics(M_inv, C, N, dq, tau, out)``: out = M^-1 (tau - C dq - N) of (19).
+        fit_pose: ``fit_pose(features, P_h, minus_skew, focal_length, sign, H_guess, iterations,
+            tolerance) -> H``: the sampled camera's Gauss-Newton pose fit (4, 4), or a (0, 0)
+            array when a normal matrix is singular.
     """
 
     step: Callable
     forward_dynamics: Callable
+    fit_pose: Callable
 
 
 _loaders: list[Callable[[], CompiledStep | None]] = []

@@ -44,6 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..camera import PinholeCamera
+from ..control.adapter import compiled_step
 from ..control.estimator import ImageEstimator
 from ..control.visual_feedback import disturbance_supply, estimation_supply, storage
 from ..exceptions import StateError
@@ -94,6 +95,7 @@ class SampledCamera:
         latency_compensation: Anchor each image with the camera pose at its capture.
         view: A ``RenderedView``: each image is rendered and its features are the detected
             marker corners (all or none), the pinhole projection kept for comparison.
+        use_kernel: Fit poses with the compiled twin when it is available.
     """
 
     def __init__(
@@ -107,6 +109,7 @@ class SampledCamera:
         exact: bool = False,
         latency_compensation: bool = False,
         view=None,
+        use_kernel: bool = False,
     ):
         self.camera = camera
         self.points = np.asarray(points, dtype=float)
@@ -124,6 +127,8 @@ class SampledCamera:
         self.exact = bool(exact)
         self.latency_compensation = bool(latency_compensation)
         self.view = view
+        #: Fit poses with the compiled twin (when numba is there), as the controller's step does.
+        self.use_kernel = bool(use_kernel)
         self._homogeneous = np.hstack([self.points, np.ones((self.k, 1))])
         self._fitters: dict[bytes, ImageEstimator] = {}
         self.reset()
@@ -243,14 +248,26 @@ class SampledCamera:
         return True
 
     def _fit(self, image: Image, guess: pin.SE3) -> pin.SE3:
+        """The g_co that fits the image's visible features, by Gauss-Newton from ``guess``
+        (the compiled twin ``compiled.estimator.fit_pose`` when the loop uses compiled code)."""
         mask = image.visible
         key = mask.tobytes()
         fitter = self._fitters.get(key)
         if fitter is None:
             fitter = ImageEstimator(self.camera, self.points[mask], iterations=FIT_ITERATIONS)
             self._fitters[key] = fitter
-        error = fitter.error_pose(image.features[mask], guess)
-        fitted = guess * error
+        compiled = compiled_step() if self.use_kernel else None
+        if compiled is not None:
+            points = fitter.feature_points
+            H = compiled.fit_pose(
+                np.ascontiguousarray(image.features[mask]), points.homogeneous, points.minus_skew,
+                self.camera.focal_length, self.camera.sign, guess.homogeneous, fitter.iterations, fitter.tolerance,
+            )
+            if H.size == 0:
+                raise np.linalg.LinAlgError("matrix is not positive definite")
+            fitted = pin.SE3(H)
+        else:
+            fitted = guess * fitter.error_pose(image.features[mask], guess)
         if not np.all(np.isfinite(fitted.homogeneous)):
             raise np.linalg.LinAlgError("the pose fit did not converge")
         if np.any(self.camera.depths(self._homogeneous[mask] @ fitted.homogeneous[:3].T) <= 0.0):
@@ -333,6 +350,7 @@ def run_sampled(sim, progress=False):
     }
     q, dq, g = sim.q0.copy(), sim.dq0.copy(), pin.SE3(sim.estimate_pose)
     cam.reset(robot.camera_pose(sim.q0) * sim.estimate_pose)
+    cam.use_kernel = bool(getattr(controller, "use_kernel", False))  # as the controller's step, this run
     static = sim.static_target
     disturbance = sim.disturbance
     plant = sim.sampled_plant()
