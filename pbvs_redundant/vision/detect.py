@@ -31,8 +31,13 @@ __all__ = ["REFINEMENTS", "Detection", "MarkerDetector", "has_quiet_zone", "refi
 #: (OpenCV's ``CORNER_REFINE_SUBPIX``), ``"none"`` (OpenCV's polygon corners).
 REFINEMENTS = ("edges", "subpix", "none")
 
-#: Spacing of the intensity samples across a side [px].
+#: Spacing of the intensity samples across a side in the fine search [px].
 EDGE_STEP = 0.25
+#: Spacing in the coarse search: this fraction of a cell, within bounds [px] (the coarse
+#: edge need only fall inside the fine window).
+COARSE_STEP_CELLS, COARSE_STEP_MIN, COARSE_STEP_MAX = 0.1, 0.5, 2.0
+#: Edge points per side, at most (one per pixel of side below that).
+MAX_EDGE_POINTS = 48
 #: Coarse search across a side, half-width in cells: the initial corners may be off by most
 #: of a cell (a quad cut inside the black square); the edge is the outermost dark-to-light
 #: step within it, as the code's own steps lie at least a cell further in.
@@ -84,9 +89,10 @@ class Detection:
 
 def _sample(grey: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Bilinear samples of ``grey`` at ``points`` (..., 2) [px] (edge pixels repeated outside)."""
-    points = points.astype(np.float32)
-    values = cv2.remap(grey, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return values.astype(float)
+    shape = points.shape[:-1]
+    maps = points.reshape(-1, shape[-1] if len(shape) > 1 else 1, 2).astype(np.float32)  # remap takes 2-D maps
+    values = cv2.remap(grey, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return values.reshape(shape).astype(float)
 
 
 def _outward_normals(corners: np.ndarray) -> np.ndarray:
@@ -99,62 +105,63 @@ def _outward_normals(corners: np.ndarray) -> np.ndarray:
     return normals
 
 
-def _profile_gradient(grey, base, offset, across, outward):
-    """Dark-to-light gradient (n, m - 1) along ``outward`` at ``base + (offset + across) outward``."""
-    points = base[:, None, :] + (offset[:, None, None] + across[None, :, None]) * outward
-    return np.clip(np.diff(_sample(grey, points), axis=1), 0.0, None)
+def _profile_gradient(grey, base, normals, offset, across):
+    """Dark-to-light gradient (4, n, m - 1) along the outward normals (4, 2) of the sides, at
+    the points ``base + (offset + across) normal`` (base (4, n, 2), offset (4, n), across (m,))."""
+    shift = (offset[:, :, None] + across).astype(np.float32)  # float32: what remap takes
+    u = (base[:, :, None, 0] + shift * normals[:, None, None, 0]).astype(np.float32)
+    v = (base[:, :, None, 1] + shift * normals[:, None, None, 1]).astype(np.float32)
+    m = across.size
+    values = cv2.remap(grey, u.reshape(-1, m), v.reshape(-1, m), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    gradient = np.diff(values.reshape(u.shape), axis=-1)
+    np.maximum(gradient, 0.0, out=gradient)
+    return gradient
 
 
-def _edge_points(grey: np.ndarray, a: np.ndarray, b: np.ndarray, outward: np.ndarray, cell: float):
-    """Edge points (n, 2) [px] across the side a -> b and their weights (n,) (gradient sums)."""
-    length = float(np.linalg.norm(b - a))
+def _edge_points(grey: np.ndarray, corners: np.ndarray, normals: np.ndarray, cell: float):
+    """Edge points (4, n, 2) [px] across each side i -> i+1 and their weights (4, n) (gradient
+    sums; 0 where no edge was found), or None if the sides are too short."""
+    along = np.roll(corners, -1, axis=0) - corners
+    length = np.linalg.norm(along, axis=1)
     coarse = max(COARSE_WINDOW_CELLS * cell, 2.0)
-    margin = max(coarse + CORNER_MARGIN_PIXELS, CORNER_MARGIN_FRACTION * length)
-    count = int(length - 2.0 * margin)
+    margin = np.maximum(coarse + CORNER_MARGIN_PIXELS, CORNER_MARGIN_FRACTION * length)
+    count = min(int(np.min(length - 2.0 * margin)), MAX_EDGE_POINTS)
     if count < MIN_EDGE_POINTS:
         return None
-    base = a + np.linspace(margin, length - margin, count)[:, None] * ((b - a) / length)
+    t = np.linspace(0.0, 1.0, count)[None, :] * (length - 2.0 * margin)[:, None] + margin[:, None]
+    base = corners[:, None, :] + (t / length[:, None])[:, :, None] * along[:, None, :]
     # Coarse: the outermost step, at the strongest gradient of its run.
-    across = np.arange(-coarse, coarse + 0.5 * EDGE_STEP, EDGE_STEP)
+    step = float(np.clip(COARSE_STEP_CELLS * cell, COARSE_STEP_MIN, COARSE_STEP_MAX))
+    across = np.arange(-coarse, coarse + 0.5 * step, step)
     mid = 0.5 * (across[1:] + across[:-1])
-    gradient = _profile_gradient(grey, base, np.zeros(count), across, outward)
-    strong = gradient >= STEP_FRACTION * gradient.max(axis=1, keepdims=True)
-    strong &= gradient > 0.0
-    outermost = gradient.shape[1] - 1 - np.argmax(strong[:, ::-1], axis=1)
-    run = np.cumsum(~strong[:, ::-1], axis=1)[:, ::-1]  # equal along a run of strong samples
-    in_run = strong & (run == run[np.arange(count), outermost][:, None])
-    offset = mid[np.argmax(np.where(in_run, gradient, -1.0), axis=1)]
-    usable = strong.any(axis=1)
+    gradient = _profile_gradient(grey, base, normals, np.zeros((4, count)), across)
+    strong = (gradient >= STEP_FRACTION * gradient.max(axis=-1, keepdims=True)) & (gradient > 0.0)
+    last = gradient.shape[-1] - 1
+    outermost = last - np.argmax(strong[..., ::-1], axis=-1)
+    run = np.cumsum(~strong[..., ::-1], axis=-1)[..., ::-1]  # constant along a run of strong samples
+    in_run = strong & (run == np.take_along_axis(run, outermost[..., None], axis=-1))
+    offset = mid[np.argmax(np.where(in_run, gradient, -1.0), axis=-1)]
+    usable = strong.any(axis=-1)
     # Fine: the centroid of the gradient across the edge.
     half = float(np.clip(FINE_WINDOW_CELLS * cell, FINE_WINDOW_MIN, FINE_WINDOW_MAX))
     across = np.arange(-half, half + 0.5 * EDGE_STEP, EDGE_STEP)
     mid = 0.5 * (across[1:] + across[:-1])
     for _ in range(FINE_PASSES):
-        gradient = _profile_gradient(grey, base, offset, across, outward)
-        weight = gradient.sum(axis=1)
+        gradient = _profile_gradient(grey, base, normals, offset, across)
+        weight = gradient.sum(axis=-1)
         usable &= weight > 0.0
-        offset[usable] += (gradient[usable] @ mid) / weight[usable]
-    if usable.sum() < MIN_EDGE_POINTS:
-        return None
-    return base[usable] + offset[usable, None] * outward, weight[usable]
+        offset = np.where(usable, offset + (gradient @ mid) / np.where(usable, weight, 1.0), offset)
+    return base + offset[..., None] * normals[:, None, :], np.where(usable, weight, 0.0)
 
 
-def _fit_line(points: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Weighted total-least-squares line (3,) [n_u, n_v, c] (n . x + c = 0, |n| = 1)."""
-    centre = weight @ points / weight.sum()
-    _, _, vt = np.linalg.svd((points - centre) * np.sqrt(weight)[:, None], full_matrices=False)
-    normal = vt[1]
-    return np.array([normal[0], normal[1], -normal @ centre])
-
-
-def _robust_line(points: np.ndarray, weight: np.ndarray) -> np.ndarray | None:
-    line = _fit_line(points, weight)
-    residual = np.abs(points @ line[:2] + line[2])
-    spread = 1.4826 * np.median(residual)
-    keep = residual <= max(OUTLIER_PIXELS, 3.0 * spread)
-    if keep.sum() < MIN_EDGE_POINTS:
-        return None
-    return _fit_line(points[keep], weight[keep])
+def _fit_lines(points: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Weighted total-least-squares lines (4, 3) [n_u, n_v, c] (n . x + c = 0, |n| = 1) through
+    points (4, n, 2) with weights (4, n)."""
+    centre = np.einsum("sn,snk->sk", weight, points) / weight.sum(axis=1, keepdims=True)
+    spread = (points - centre[:, None, :]) * np.sqrt(weight)[..., None]
+    _, _, vt = np.linalg.svd(spread, full_matrices=False)
+    normal = vt[:, 1, :]
+    return np.concatenate([normal, -np.einsum("sk,sk->s", normal, centre)[:, None]], axis=1)
 
 
 def refine_corners(grey: np.ndarray, corners: np.ndarray, cells: int) -> np.ndarray | None:
@@ -172,20 +179,25 @@ def refine_corners(grey: np.ndarray, corners: np.ndarray, cells: int) -> np.ndar
     corners = np.asarray(corners, dtype=float)
     normals = _outward_normals(corners)
     cell = np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1).mean() / cells
-    lines = []
-    for i in range(4):
-        found = _edge_points(grey, corners[i], corners[(i + 1) % 4], normals[i], cell)
-        line = None if found is None else _robust_line(*found)
-        if line is None:
-            return None
-        lines.append(line)
-    refined = np.empty((4, 2))
-    for i in range(4):
-        # Corner i joins side i - 1 (corner i-1 -> i) and side i (corner i -> i+1).
-        h = np.cross(lines[i - 1], lines[i])
-        if abs(h[2]) < 1e-12:
-            return None
-        refined[i] = h[:2] / h[2]
+    found = _edge_points(grey, corners, normals, cell)
+    if found is None:
+        return None
+    points, weight = found
+    if np.any(np.count_nonzero(weight, axis=1) < MIN_EDGE_POINTS):
+        return None
+    lines = _fit_lines(points, weight)
+    # Drop the points far from the first fit (a step of the code or of the background).
+    residual = np.abs(np.einsum("snk,sk->sn", points, lines[:, :2]) + lines[:, 2:])
+    spread = 1.4826 * np.array([np.median(r[w > 0]) for r, w in zip(residual, weight, strict=True)])
+    weight = np.where(residual <= np.maximum(OUTLIER_PIXELS, 3.0 * spread)[:, None], weight, 0.0)
+    if np.any(np.count_nonzero(weight, axis=1) < MIN_EDGE_POINTS):
+        return None
+    lines = _fit_lines(points, weight)
+    # Corner i joins side i - 1 (corner i-1 -> i) and side i (corner i -> i+1).
+    h = np.cross(np.roll(lines, 1, axis=0), lines)
+    if np.any(np.abs(h[:, 2]) < 1e-12):
+        return None
+    refined = h[:, :2] / h[:, 2:]
     if not np.all(np.isfinite(refined)) or np.max(np.linalg.norm(refined - corners, axis=1)) > MAX_SHIFT_CELLS * cell:
         return None
     return refined
