@@ -27,7 +27,7 @@ from pydantic import ValidationError
 
 from ..exceptions import ConfigError, PbvsError
 from ..robot import Robot, file_digest
-from .schema import ExperimentConfig, Section, config_error, describe, key_path
+from .schema import MARKER_CORNERS, ExperimentConfig, Section, config_error, describe, key_path
 
 __all__ = [
     "ExperimentConfig",
@@ -465,7 +465,7 @@ def recording_size(config: ExperimentConfig, robot: Robot) -> tuple[int, int, in
     sim = config.simulation
     step = sim.control_period if sim.mode == "sampled" else sim.dt
     samples = round(sim.duration / step) // sim.record_every + 2
-    k = len(config.target.points)
+    k = MARKER_CORNERS if config.target.points is None else len(config.target.points)
     walls = len(config.obstacles)
     row = record_columns(robot.nq, robot.nv, layout(robot.n, robot.m)["head"][1])["head"][1]
     floats = row + 6 + 2 * (2 * k) + 1  # + e_e_true, features(_est), joint-limit distance

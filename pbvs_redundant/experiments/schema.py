@@ -93,6 +93,8 @@ URDF_VALUES = "urdf"
 #: ``camera.resolution`` when it is left out [px].
 DEFAULT_RESOLUTION = [640, 480]
 
+#: The feature points a ``target.marker`` gives: its four corners.
+MARKER_CORNERS = 4
 #: Feature points used when ``target.points`` is omitted: a 0.1 m square [m].
 DEFAULT_POINTS = [[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0], [0.05, -0.05, 0.0]]
 
