@@ -23,7 +23,15 @@ import sys
 
 from ..exceptions import PbvsError
 
-__all__ = ["BACKENDS", "DEBIAN_PACKAGES", "RenderingError", "check_gl", "configure_gl"]
+__all__ = [
+    "BACKENDS",
+    "DEBIAN_PACKAGES",
+    "RenderingError",
+    "check_gl",
+    "configure_gl",
+    "import_mujoco",
+    "rendering_error",
+]
 
 #: The headless backends tried, in order, when ``MUJOCO_GL`` is not set.
 BACKENDS = ("egl", "osmesa")
@@ -114,13 +122,26 @@ def configure_gl() -> str | None:
     return _State.backend
 
 
-def _failure(detail: str) -> RenderingError:
+def rendering_error(detail: str) -> RenderingError:
+    """The one-line ``RenderingError``: ``MUJOCO_GL``, ``detail`` (what failed and why), what to install."""
     packages = " or ".join(f"{DEBIAN_PACKAGES[b]} ({b})" for b in BACKENDS)
     requested = os.environ.get("MUJOCO_GL", "")
     return RenderingError(
         f"no OpenGL renderer could start (MUJOCO_GL={requested!r}; {detail}); on Debian/Ubuntu "
         f"install {packages} and set MUJOCO_GL to egl or osmesa"
     )
+
+
+def import_mujoco():
+    """``import mujoco``, with its refusal of an unknown ``MUJOCO_GL`` value (a RuntimeError
+    at import, before any renderer) raised as ``RenderingError``."""
+    try:
+        import mujoco
+    except RuntimeError as exc:
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        raise rendering_error(f"import mujoco: {exc}") from exc
+    return mujoco
 
 
 def check_gl() -> str:
@@ -132,13 +153,13 @@ def check_gl() -> str:
     """
     backend = configure_gl()
     if backend is None:
-        raise _failure("tried " + "; ".join(_State.attempts))
+        raise rendering_error("tried " + "; ".join(_State.attempts))
     if _State.checked:
         return backend
     try:
         exec(compile(_PROBE, "<check_gl>", "exec"), {})
     except Exception as exc:  # any failure of a third-party backend means: cannot render
         message = " ".join(str(exc).split())
-        raise _failure(f"{backend}: {type(exc).__name__}: {message}") from exc
+        raise rendering_error(f"{backend}: {type(exc).__name__}: {message}") from exc
     _State.checked = True
     return backend

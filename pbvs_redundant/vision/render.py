@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 
-from .gl import check_gl
+from ..exceptions import ModelError
+from .gl import check_gl, configure_gl, rendering_error
 from .intrinsics import Intrinsics
 
 __all__ = ["FAR_CLIP", "NEAR_CLIP", "CameraRenderer"]
@@ -44,8 +47,6 @@ class CameraRenderer:
         near: float = NEAR_CLIP,
         far: float = FAR_CLIP,
     ):
-        from ..exceptions import ModelError
-
         camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if camera_id < 0:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
@@ -64,14 +65,20 @@ class CameraRenderer:
             )
         if not 0.0 < near < far:
             raise ModelError(f"clip planes must satisfy 0 < near < far [m], got near={near}, far={far}")
-        check_gl()
+        if configure_gl() is None:
+            check_gl()  # raises, saying what was tried
         self.model = model
         self.intrinsics = intrinsics
         self.camera = camera
         self.camera_id = int(camera_id)
         self.near = float(near)
         self.far = float(far)
-        self._renderer = mujoco.Renderer(model, intrinsics.height, intrinsics.width)
+        self._renderer = None
+        try:
+            self._renderer = mujoco.Renderer(model, intrinsics.height, intrinsics.width)
+        except Exception as exc:  # a third-party GL failure of any type means: cannot render
+            message = " ".join(str(exc).split())
+            raise rendering_error(f"{os.environ.get('MUJOCO_GL')}: {type(exc).__name__}: {message}") from exc
         self._scene_option = mujoco.MjvOption()
 
     def render(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:

@@ -32,6 +32,7 @@ from .intrinsics import Intrinsics
 from .marker import TEXTURE_PIXELS_PER_CELL, Marker
 
 __all__ = [
+    "EYE_SAMPLES",
     "HEADLIGHT",
     "MARKER_THICKNESS",
     "PARKED_POSITION",
@@ -56,6 +57,12 @@ HEADLIGHT = {"ambient": (0.5, 0.5, 0.5), "diffuse": (0.5, 0.5, 0.5), "specular":
 OVERHEAD_DIFFUSE = (0.3, 0.3, 0.3)
 #: The occluder's colour (RGBA): mid grey, neither the marker's black nor its white.
 OCCLUDER_RGBA = (0.5, 0.5, 0.5, 1.0)
+#: Multisamples of the offscreen buffer set by ``add_eye_camera``: none. The marker's corners
+#: are edges inside its texture, which texture filtering smooths whatever the multisampling
+#: (corner errors identical with 0, 2, 4 or 8 samples), while 4 samples cost 3x the render
+#: time of this scene (8.4 ms against 2.8 ms at 640 x 480). Multisampling smooths only the
+#: outlines of geometry (board edges, occluders, the arm).
+EYE_SAMPLES = 0
 #: A MuJoCo camera looks along its -z with y up; the package's "+z" camera is that turned by
 #: pi about x (w, x, y, z).
 _CAMERA_QUAT = {"+z": (0.0, 1.0, 0.0, 0.0), "-z": (1.0, 0.0, 0.0, 0.0)}
@@ -95,11 +102,17 @@ def add_marker(
     return body
 
 
-def add_eye_camera(spec: mujoco.MjSpec, intrinsics: Intrinsics, name: str = "eye") -> mujoco.MjsBody:
+def add_eye_camera(
+    spec: mujoco.MjSpec, intrinsics: Intrinsics, name: str = "eye", samples: int | None = EYE_SAMPLES
+) -> mujoco.MjsBody:
     """Add the mocap body ``name`` with the camera ``name``, whose frame is the package camera frame.
 
     The camera's ``fovy`` and ``resolution`` are the intrinsics'; the offscreen buffer
     (``spec.visual.global_.offwidth/offheight``) is enlarged to hold its image.
+
+    Args:
+        samples: Multisamples of the offscreen buffer (``spec.visual.quality.offsamples``),
+            shared by every offscreen renderer of the model; None leaves the spec's.
     """
     body = spec.worldbody.add_body(name=name, mocap=True)
     body.add_camera(
@@ -111,6 +124,8 @@ def add_eye_camera(spec: mujoco.MjSpec, intrinsics: Intrinsics, name: str = "eye
     visual = spec.visual.global_
     visual.offwidth = max(int(visual.offwidth), intrinsics.width)
     visual.offheight = max(int(visual.offheight), intrinsics.height)
+    if samples is not None:
+        spec.visual.quality.offsamples = int(samples)
     return body
 
 
