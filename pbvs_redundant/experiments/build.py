@@ -194,6 +194,10 @@ def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
     rendered = cam.model == "rendered"
     if plant.engine != "mujoco" and not rendered:
         return None, None
+    from ..vision.gl import import_mujoco
+
+    with wrap_errors("camera" if rendered else "plant"):
+        import_mujoco()  # an unusable MUJOCO_GL is refused here, in one line
     from ..physics.mujoco_model import build_mujoco_arm
 
     intrinsics = scene = None

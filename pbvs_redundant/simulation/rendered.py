@@ -207,13 +207,13 @@ class RenderedView:
         return error[np.isfinite(error)]
 
     def finish(self, result) -> None:
-        """The per-image arrays (``image_*``) and the detection metrics into ``result``."""
+        """The per-image arrays (``frame_*``) and the detection metrics into ``result``."""
         k = len(self.marker.corners())
         n = len(self.times)
-        result.arrays["image_time"] = np.array(self.times, float)
-        result.arrays["image_detected"] = np.array(self.found, bool)
-        result.arrays["image_features"] = np.array(self.detected, float).reshape(n, k, 2)
-        result.arrays["image_ideal_features"] = np.array(self.ideal, float).reshape(n, k, 2)
+        result.arrays["frame_time"] = np.array(self.times, float)
+        result.arrays["frame_detected"] = np.array(self.found, bool)
+        result.arrays["frame_features"] = np.array(self.detected, float).reshape(n, k, 2)
+        result.arrays["frame_ideal_features"] = np.array(self.ideal, float).reshape(n, k, 2)
         errors = self.feature_errors_px()
         nan = float("nan")
         result.metadata.update(

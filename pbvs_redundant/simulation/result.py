@@ -15,10 +15,10 @@ __all__ = ["Result"]
 #: Status of a result: ran to the end, or stopped early with the recorded prefix kept
 #: (``target_lost``: the sampled camera saw too few features for too long).
 STATUSES = ("complete", "diverged", "singular", "interrupted", "failed", "target_lost")
-#: Arrays named ``image_*`` have one row per camera image (the rendered camera), not per sample;
-#: ``image_time`` holds the capture times.
-IMAGE_PREFIX = "image_"
-IMAGE_TIME = "image_time"
+#: Arrays named ``frame_*`` have one row per camera image (the rendered camera), not per sample;
+#: ``frame_time`` holds the capture times.
+FRAME_PREFIX = "frame_"
+FRAME_TIME = "frame_time"
 
 
 class Result:
@@ -32,8 +32,8 @@ class Result:
         Sampled mode: visible_features, image_age [s] (N,); features_measured (N, k, 2),
         NaN for dropped points; tau_applied (N, n) (tau after the torque limits),
         contact_force (N,) [N].
-        Rendered camera, one row per image (I images): image_time (I,) [s], image_detected
-        (I,), image_features (I, k, 2) (NaN where not detected), image_ideal_features
+        Rendered camera, one row per image (I images): frame_time (I,) [s], frame_detected
+        (I,), frame_features (I, k, 2) (NaN where not detected), frame_ideal_features
         (I, k, 2) (the pinhole projection) [m].
 
     Attributes:
@@ -374,13 +374,13 @@ def _load_arrays(path: str) -> dict[str, np.ndarray]:
     if t is None or t.ndim != 1:
         got = "no array t" if t is None else f"t of shape {t.shape}"
         raise ResultError(f"{path}: expected the sample times t (N,), found {got}")
-    images = arrays.get(IMAGE_TIME)
+    images = arrays.get(FRAME_TIME)
     for key, value in arrays.items():
-        if key.startswith(IMAGE_PREFIX):  # one row per camera image, not per sample
+        if key.startswith(FRAME_PREFIX):  # one row per camera image, not per sample
             if images is None or value.ndim == 0 or value.shape[0] != len(images):
                 raise ResultError(
                     f"{path}: array {key!r} has shape {value.shape}, expected one row per camera "
-                    f"image (as {IMAGE_TIME})"
+                    f"image (as {FRAME_TIME})"
                 )
             continue
         if value.ndim == 0 or value.shape[0] != len(t):

@@ -293,6 +293,11 @@ class SampledCamera:
 
     def loss_reason(self) -> str:
         """What the images since the last usable one lacked, for the feature-loss message."""
+        if self.problem == "features" and self.view is not None:
+            return (
+                "the marker was not detected in the rendered images (hidden by an occluder, out "
+                "of the image, too small or too dark)"
+            )
         if self.problem == "features":
             return (
                 f"the camera has seen fewer than {MIN_FEATURES} of the {self.k} feature points "
