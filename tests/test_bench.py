@@ -3,7 +3,6 @@
 No timing is asserted: the machine is shared and timings are noisy.
 """
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -13,11 +12,12 @@ import numpy as np
 import pytest
 from reference_step import reference_step
 
+from pbvs_redundant import bench
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BENCH = os.path.join(ROOT, "benchmarks", "bench.py")
-_spec = importlib.util.spec_from_file_location("bench", BENCH)
-bench = sys.modules["bench"] = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(bench)
+#: The benchmark's command, and its former one (a wrapper that runs the same module).
+COMMAND = [sys.executable, "-m", "pbvs_redundant.bench"]
+SCRIPT = os.path.join(ROOT, "benchmarks", "bench.py")
 
 FIELDS = [
     "torque",
@@ -64,7 +64,7 @@ def test_floor_runs_the_calls_of_the_update():
 def test_quick_benchmark_writes_complete_results(tmp_path):
     out = tmp_path / "bench"
     proc = subprocess.run(
-        [sys.executable, BENCH, "--quick", "--out", str(out)],
+        [*COMMAND, "--quick", "--out", str(out)],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
@@ -97,3 +97,9 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
         assert 0 < r["input_checks_us"] < r["step_us"]
     md = (out / "results.md").read_text()
     assert res["machine"]["cpu"] in md and "Targets" in md
+
+
+def test_the_former_command_runs_the_module():
+    proc = subprocess.run([sys.executable, SCRIPT, "--help"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "python -m pbvs_redundant.bench" in proc.stdout

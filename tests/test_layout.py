@@ -25,7 +25,7 @@ LAYERS = [
     ["simulation"],
     ["visualization"],
     ["experiments"],
-    ["cli", "__main__", "__init__"],
+    ["cli", "bench", "__main__", "__init__"],
 ]
 
 
