@@ -271,6 +271,25 @@ def test_detection_accuracy_against_the_ideal_projection(bench):
     assert median <= MEDIAN_ERROR and worst <= MAX_ERROR, f"median {median:.4f} px, max {worst:.4f} px"
 
 
+def test_accuracy_holds_with_pixel_noise_and_dim_light(bench):
+    intrinsics = bench.cameras["+z"]
+    camera = intrinsics.pinhole()
+    rng = np.random.default_rng(5)
+    errors = []
+    for pose in facing_poses(intrinsics, MARKER, count=12, seed=2):
+        bench.show(pose)
+        image = bench.renderers["+z"].render(bench.data).astype(float)
+        # A third of the light, and noise of 5 grey levels: a signal-to-noise ratio of 15.
+        noisy = np.clip(np.rint(0.3 * image + rng.normal(0.0, 5.0, image.shape)), 0, 255).astype(np.uint8)
+        found = bench.detectors["+z"].detect(noisy)
+        assert found.found
+        errors.append(
+            np.linalg.norm(found.pixels - intrinsics.to_pixels(camera.project_pose(pose, MARKER.corners())), axis=1)
+        )
+    errors = np.concatenate(errors)
+    assert np.median(errors) <= MEDIAN_ERROR and errors.max() <= MAX_ERROR, errors
+
+
 def test_both_optical_axes_give_the_pinhole_features(bench):
     for pose in facing_poses(bench.cameras["+z"], MARKER, count=6, seed=1):
         bench.show(pose)
