@@ -4,7 +4,16 @@
 # nominal Pinocchio model, without friction, and runs every 1 ms with its torque held (the
 # sampled loop); the camera is the ideal one (an image per control period, pose fitted).
 #
-# Measured (full run): see the numbers below, updated by the session that measured them.
+# Measured (full run, 10 s; `pbvs-redundant run configs/panda_mujoco.yaml`):
+#   - Without friction (plant.joint_friction=0) the run is panda_tracking's, to rounding:
+#     final true tracking error 2.5e-14 m (the law sampled at 1 kHz and MuJoCo's RK4 agree
+#     with the continuous-time run; tests/test_mujoco_closed_loop.py bounds it for 2 s).
+#   - With the identified friction the law, which has no integral action and no friction
+#     model, is left with a steady error: at rest (last second) 3.9 mm and 0.076 rad; while
+#     moving peak 8.2 mm / 0.149 rad, RMS 7.0 mm / 0.115 rad (panda_tracking: 1.8 mm /
+#     0.011 rad peak). Friction is what an adaptive or integral term would have to remove.
+#   - The torque limits are never reached (peak 61 N m on joint 2; saturated_fraction 0).
+#   - 10 s took 7.6-9.2 s of wall time here (2 cores, shared): about 1.1-1.3x real time.
 name: panda_mujoco
 description: >-
   panda_tracking on an independent plant: MuJoCo integrates the Panda compiled from the same

@@ -3,7 +3,15 @@
 # OpenCV's AprilTag detector finds the marker's corners (sub-pixel). The pose is fitted to the
 # corners of each image and carried between images by the joint encoders (simulation/sampled.py).
 #
-# Measured (full run): see the numbers below, updated by the session that measured them.
+# Measured (full run, 10 s; `pbvs-redundant run configs/panda_mujoco_camera.yaml`):
+#   - Detection: 301 of 301 images (detection_rate 1.0); corner error against the pinhole
+#     projection of the true corners: median 0.023 px, max 0.041 px.
+#   - True tracking error at rest (last second): 0.11 mm and 4.5e-5 rad.
+#   - While moving (1 s <= t <= 5 s): peak 2.4 mm / 0.013 rad, RMS 2.1 mm / 0.012 rad; the ideal
+#     continuous-time camera of panda_tracking: peak 1.8 mm / 0.011 rad, RMS 1.5 mm / 0.011 rad.
+#     The difference is the 30 Hz images: between them the estimate is the last fit carried
+#     by the encoders while the target moves on.
+#   - 10 s took 8.1-8.4 s of wall time here (2 cores, shared, software EGL): about 1.2x real time.
 name: panda_mujoco_camera
 description: >-
   panda_tracking seen through real pixels: MuJoCo integrates the Panda and renders the eye-in-hand

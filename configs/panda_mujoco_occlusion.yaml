@@ -4,7 +4,15 @@
 # estimate is the last fitted pose carried by the encoders (simulation/sampled.py), and
 # the first image after it is fitted from that prediction.
 #
-# Measured (full run): see the numbers below, updated by the session that measured them.
+# Measured (full run, 10 s):
+#   - 7 of 301 images lost, all to the board (t = 3.20-3.40 s); the longest time without a
+#     usable image 0.23 s, within feature_loss_timeout. The exposure drop at 7 s and the noise
+#     cost no detection; corner error median 0.025-0.028 px, max 0.067-0.077 px (two runs).
+#   - While the marker is hidden the target moves on and the estimate does not follow: the
+#     true tracking error peaks at 11.5 mm (0.023 rad) at the end of the loss, against 2.4 mm
+#     without the board (panda_mujoco_camera); it is back below 3 mm within 0.3 s of the
+#     first image after it. At rest (last second): 0.30 mm and 7.8e-4 rad.
+#   - 10 s took about 23-32 s of wall time here (the noise is drawn on every pixel).
 name: panda_mujoco_occlusion
 description: >-
   panda_mujoco_camera with the faults of a real camera: a box crosses the line of sight
