@@ -234,9 +234,9 @@ class MarkerDetector:
     Args:
         marker: The marker to find; other ids of the family are ignored.
         intrinsics: The camera (image size, and pixels -> image coordinates).
-        refinement: One of ``REFINEMENTS``; ``"edges"`` falls back to OpenCV's sub-pixel
-            corners for an image where a side yields too few edge points (a marker a few
-            pixels wide).
+        refinement: One of ``REFINEMENTS``. ``"edges"`` keeps OpenCV's sub-pixel corners for
+            a square whose line fit fails (a side a few pixels long); ``"subpix"`` and
+            ``"none"`` are OpenCV's corners as they come, kept as baselines.
 
     Each found square must pass ``has_quiet_zone`` (dark just inside each side, light just
     outside). When OpenCV's first pass does not find the marker, a second pass runs with
@@ -244,8 +244,10 @@ class MarkerDetector:
     candidates closer than that rate times their perimeter and keeps only the largest, and
     on a dark background the outline of the marker's white board (one quiet zone outside
     the black square) is such a candidate, which then fails to decode (1 to 5 views in 200
-    were missed). The lowered rate keeps the two apart, but also lets a quad one cell inside
-    the black square decode at times; the quiet-zone test rejects that one.
+    were missed). The lowered rate keeps the two apart, but at times lets a quad cut up to
+    most of a cell inside the black square decode in its place: ``"edges"`` moves its corners
+    onto the square's sides (its search starts that far off), and the quiet-zone test
+    rejects what is left inside (``"subpix"`` can still return such a quad, 10 px off).
     """
 
     def __init__(self, marker: Marker, intrinsics: Intrinsics, refinement: str = "edges"):

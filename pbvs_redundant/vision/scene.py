@@ -50,8 +50,8 @@ MARKER_THICKNESS = 1e-3
 #: Where a parked occluder waits: 10 m below the world origin [m], out of the eye camera's view.
 PARKED_POSITION = (0.0, 0.0, -10.0)
 #: The headlight (a directional light at the viewing camera, along its view): mostly ambient,
-#: so that the marker's white is 0.5 + 0.5 cos(tilt), even across the marker and above 0.9
-#: up to 35 deg of tilt, and without specular highlights.
+#: so that the marker's white is at least 0.5 + 0.5 cos(tilt) (0.9 at 35 deg), the same across
+#: the whole marker, and without specular highlights.
 HEADLIGHT = {"ambient": (0.5, 0.5, 0.5), "diffuse": (0.5, 0.5, 0.5), "specular": (0.0, 0.0, 0.0)}
 #: The overhead light added by ``add_lights``: directional, straight down, no shadows.
 OVERHEAD_DIFFUSE = (0.3, 0.3, 0.3)
@@ -59,9 +59,9 @@ OVERHEAD_DIFFUSE = (0.3, 0.3, 0.3)
 OCCLUDER_RGBA = (0.5, 0.5, 0.5, 1.0)
 #: Multisamples of the offscreen buffer set by ``add_eye_camera``: none. The marker's corners
 #: are edges inside its texture, which texture filtering smooths whatever the multisampling
-#: (corner errors identical with 0, 2, 4 or 8 samples), while 4 samples cost 3x the render
-#: time of this scene (8.4 ms against 2.8 ms at 640 x 480). Multisampling smooths only the
-#: outlines of geometry (board edges, occluders, the arm).
+#: (the corner errors came out identical with 0, 2, 4 and 8 samples), while multisampling
+#: slows Mesa's software renderer several times over; it smooths only the outlines of
+#: geometry (the board's edge, occluders, the arm).
 EYE_SAMPLES = 0
 #: A MuJoCo camera looks along its -z with y up; the package's "+z" camera is that turned by
 #: pi about x (w, x, y, z).
