@@ -144,6 +144,18 @@ def import_mujoco():
     return mujoco
 
 
+def _render_once() -> None:
+    """In this process, what ``_PROBE`` does in a fresh one: a renderer on an empty model, drawn once."""
+    mujoco = import_mujoco()
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    renderer = mujoco.Renderer(model, 8, 8)
+    try:
+        renderer.update_scene(mujoco.MjData(model))
+        renderer.render()
+    finally:
+        renderer.close()
+
+
 def check_gl() -> str:
     """Start a GL context in this process; return the backend or raise ``RenderingError``.
 
@@ -157,7 +169,7 @@ def check_gl() -> str:
     if _State.checked:
         return backend
     try:
-        exec(compile(_PROBE, "<check_gl>", "exec"), {})
+        _render_once()
     except Exception as exc:  # any failure of a third-party backend means: cannot render
         message = " ".join(str(exc).split())
         raise rendering_error(f"{backend}: {type(exc).__name__}: {message}") from exc
