@@ -1,4 +1,4 @@
-"""Benchmark of the controller step, its Pinocchio floor, simulation speed, scaling and memory.
+"""Benchmark of the controller step, its Pinocchio floor, simulation speed, scaling, memory and sim2real.
 
 Run ``python -m pbvs_redundant.bench [--quick] [--out DIR]`` (``python benchmarks/bench.py``
 is the same command) from a source checkout: it reads ``urdf/``, ``configs/`` and the test
@@ -21,6 +21,10 @@ What is measured (issue 5):
 * simulated seconds per wall second of a Sim-I-like planar run and a Panda tracking run,
   step cost of generated serial chains, and the peak RSS of a 60 s Panda run at 1 kHz with
   every step recorded (in a subprocess).
+* **sim2real** (``--sim2real-only``): the Panda of configs/panda_tracking.yaml in the sampled
+  loop at 1 kHz on MuJoCo's plant and on Pinocchio's, with the ideal camera, and with the
+  rendered camera (MuJoCo offscreen, the AprilTag found by the marker detector) at 320x240
+  and 640x480, 30 Hz; and the time of one render and one detection.
 
 Timings are medians over batches, interleaved (floor, step, reference in turn) so that the
 load of other processes on the machine hits all of them alike; quote the ratios.
@@ -47,6 +51,7 @@ from .chains import planar_chain_urdf, spatial_chain_urdf
 from .compiled import step as kernel
 from .control.estimator import ImageEstimator
 from .control.passivity import PassivityController, checked_measurement, checked_state
+from .exceptions import PbvsError
 from .gains import Gains
 from .obstacles import Wall
 from .robot import Robot
@@ -58,6 +63,7 @@ from .tasks import JointLimitObjective, PostureObjective
 
 __all__ = [
     "Case",
+    "bench_sim2real",
     "exec_single_threaded",
     "main",
     "make_case",
@@ -577,6 +583,207 @@ def _loading_lines(loading: dict) -> list[str]:
     return lines
 
 
+# ---------------------------------------------------------------------------- sim2real
+#: The set-up of every sim2real run, and its simulated time [s] (full, quick).
+SIM2REAL_CONFIG = "configs/panda_tracking.yaml"
+SIM2REAL_DURATION = {"full": 2.0, "quick": 0.3}
+#: The rendered camera: MuJoCo draws the eye's image, the detector finds the AprilTag.
+_RENDERED = ("plant.engine=mujoco", "camera.model=rendered", "camera.rate=30")
+_MARKER = ("target.points=null", "target.marker={family: tag36h11, id: 0, size: 0.1}")
+#: (label, overrides of SIM2REAL_CONFIG, rendered resolution or None). The MuJoCo engine runs
+#: the sampled loop with control_period = dt = 1 ms, the ideal camera at the control rate.
+SIM2REAL_RUNS = (
+    ("MuJoCo plant, ideal camera", ("plant.engine=mujoco",), None),
+    ("Pinocchio plant, ideal camera", ("plant.engine=pinocchio", "simulation.mode=sampled"), None),
+    ("MuJoCo plant, rendered 320x240 at 30 Hz",
+     (*_RENDERED, "camera.resolution=[320,240]", "camera.pixel_size=2.75e-5", *_MARKER), "320x240"),
+    ("MuJoCo plant, rendered 640x480 at 30 Hz",
+     (*_RENDERED, "camera.resolution=[640,480]", "camera.pixel_size=1.375e-5", *_MARKER), "640x480"),
+)
+#: Targets of the sim2real issue: (run label, x real time at least).
+SIM2REAL_TARGETS = (("MuJoCo plant, ideal camera", 5.0), ("MuJoCo plant, rendered 320x240 at 30 Hz", 1.0))
+
+
+def _sim2real_build(overrides, duration: float):
+    from .experiments.build import build_experiment
+
+    return build_experiment(os.path.join(ROOT, SIM2REAL_CONFIG), [*overrides, f"simulation.duration={duration}"])
+
+
+def _close_view(experiment) -> None:
+    if experiment.simulation.view is not None:  # it holds a GL context
+        experiment.simulation.view.close()
+
+
+def _time_frames(experiment, frames: int) -> dict:
+    """Median time of one ``RenderedView.render`` and one ``detector.detect`` [ms] at q0, the
+    target where it starts (the same image each time)."""
+    sim, view = experiment.simulation, experiment.simulation.view
+    q0 = sim.q0
+    camera_pose = experiment.robot.camera_pose(q0)
+    object_pose = sim.world_object_pose
+    clock = time.perf_counter
+    for _ in range(2):  # the first frames allocate the GL buffers
+        view.detector.detect(view.render(0.0, q0, camera_pose, object_pose))
+    render, detect, found = [], [], 0
+    for _ in range(frames):
+        t0 = clock()
+        image = view.render(0.0, q0, camera_pose, object_pose)
+        t1 = clock()
+        detection = view.detector.detect(image)
+        t2 = clock()
+        render.append(t1 - t0)
+        detect.append(t2 - t1)
+        found += bool(detection.found)
+    totals = [a + b for a, b in zip(render, detect, strict=True)]
+    return {"frames": frames, "render_ms": 1e3 * statistics.median(render),
+            "detect_ms": 1e3 * statistics.median(detect), "frame_ms": 1e3 * statistics.median(totals),
+            "detected": found / frames}
+
+
+def bench_sim2real(quick: bool) -> dict:
+    """The Panda of configs/panda_tracking.yaml on MuJoCo's plant and on Pinocchio's in the
+    sampled loop at 1 kHz, ideal camera, and with the rendered camera at two resolutions:
+    simulated seconds per wall second, and the time of one render and one detection.
+
+    Each timed run is built afresh (the build is not timed) after a 0.05 s warm-up of the same
+    set-up in this process (it loads the compiled functions and starts the GL context); the
+    runs are interleaved ``repeats`` times and the median wall time is kept. When no OpenGL
+    context can start (``RenderingError``), the rendered runs are left out and the reason kept.
+    """
+    mode = "quick" if quick else "full"
+    duration, repeats, frames = SIM2REAL_DURATION[mode], 1 if quick else 3, 5 if quick else 20
+    out = {"config": SIM2REAL_CONFIG, "simulated_s": duration, "repeats": repeats,
+           "gl_backend": None, "rendering_error": None, "versions": _sim2real_versions()}
+    try:
+        # Importing the vision package already raises RenderingError for an unusable MUJOCO_GL.
+        from .vision.gl import check_gl
+
+        out["gl_backend"] = check_gl()
+    except PbvsError as exc:  # RenderingError, which the vision package defines
+        out["rendering_error"] = str(exc)
+    runs = [r for r in SIM2REAL_RUNS if r[2] is None or out["rendering_error"] is None]
+    walls = {label: [] for label, _, _ in runs}
+    rows, frame_rows = {}, []
+    for _, overrides, _ in runs:
+        warm = _sim2real_build(overrides, 0.05)
+        warm.run()
+        _close_view(warm)
+    for _ in range(repeats):
+        for label, overrides, resolution in runs:
+            experiment = _sim2real_build(overrides, duration)
+            sim = experiment.simulation
+            t0 = time.perf_counter()
+            result = experiment.run()
+            walls[label].append(time.perf_counter() - t0)
+            cam = experiment.config.camera
+            rows[label] = {
+                "name": label,
+                "plant": experiment.config.plant.engine,
+                "camera": cam.model,
+                "resolution": resolution,
+                "camera_rate_hz": cam.rate if cam.rate is not None else 1.0 / sim.control_period,
+                "mode": sim.mode,
+                "dt": sim.dt,
+                "control_period": sim.control_period,
+                "steps": sim.steps,
+                "simulated_s": duration,
+                "status": result.status,
+                "images": len(sim.view.times) if sim.view is not None else None,
+                "detection_rate": result.metadata.get("detection_rate"),
+                "median_feature_error_px": result.metadata.get("median_feature_error_px"),
+            }
+            if resolution is not None and len(walls[label]) == repeats:
+                frame_rows.append({"resolution": resolution, **_time_frames(experiment, frames)})
+            _close_view(experiment)
+    for label, row in rows.items():
+        wall = statistics.median(walls[label])
+        row.update({"wall_s": wall, "wall_min_s": min(walls[label]), "sim_s_per_wall_s": duration / wall,
+                    "wall_us_per_step": wall / row["steps"] * 1e6})
+        # Share of the wall time the images take, from the per-frame time measured apart.
+        frame = next((f for f in frame_rows if f["resolution"] == row["resolution"]), None)
+        row["vision_share"] = (frame["frame_ms"] * 1e-3 * row["camera_rate_hz"] * duration / wall
+                               if frame is not None else None)
+    out["runs"] = [rows[label] for label, _, _ in runs]
+    out["frames"] = frame_rows
+    by_name = {r["name"]: r for r in out["runs"]}
+    if "MuJoCo plant, ideal camera" in by_name and "Pinocchio plant, ideal camera" in by_name:
+        out["mujoco_over_pinocchio_wall"] = (by_name["MuJoCo plant, ideal camera"]["wall_s"]
+                                             / by_name["Pinocchio plant, ideal camera"]["wall_s"])
+    out["targets"] = _sim2real_targets(out)
+    return out
+
+
+def _sim2real_versions() -> dict:
+    import cv2
+    import mujoco
+
+    return {"mujoco": mujoco.__version__, "opencv": cv2.__version__}
+
+
+def _sim2real_targets(section: dict) -> list[dict]:
+    by_name = {r["name"]: r for r in section["runs"]}
+    out = []
+    for label, factor in SIM2REAL_TARGETS:
+        target = f"{label}, 1 kHz control: >= {factor:g} x real time"
+        if label in by_name:
+            value = by_name[label]["sim_s_per_wall_s"]
+            out.append({"target": target, "value": f"{value:.2f} x", "met": value >= factor})
+        else:
+            out.append({"target": target, "value": "not measured (no OpenGL context)", "met": False})
+    return out
+
+
+def _sim2real_lines(section: dict) -> list[str]:
+    lines = [
+        "## sim2real (MuJoCo plant, rendered camera)",
+        "",
+        f"`{section['config']}`, {section['simulated_s']:g} s simulated, the sampled loop with the "
+        "controller at 1 kHz (zero-order hold); median wall time of "
+        f"{section['repeats']} interleaved run(s), each after a 0.05 s warm-up of the same set-up. "
+        f"MuJoCo {section['versions']['mujoco']}, OpenCV {section['versions']['opencv']}, GL backend "
+        f"{section['gl_backend'] or 'none'}. vision share: the time of the images (render + detect, "
+        "timed apart below) over the run's wall time.",
+        "",
+        "| run | camera [Hz] | wall [s] | simulated s / wall s | wall per control step [us] | images "
+        "| detected | corner error, median [px] | vision share | status |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def opt(x, fmt):
+        return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
+
+    for r in section["runs"]:
+        lines.append(
+            f"| {r['name']} | {r['camera_rate_hz']:g} | {_fmt(r['wall_s'], 2)} | {_fmt(r['sim_s_per_wall_s'], 2)} | "
+            f"{_fmt(r['wall_us_per_step'])} | {opt(r['images'], '{:d}')} | {opt(r['detection_rate'], '{:.0%}')} | "
+            f"{opt(r['median_feature_error_px'], '{:.2f}')} | {opt(r['vision_share'], '{:.0%}')} | {r['status']} |"
+        )
+    if "mujoco_over_pinocchio_wall" in section:
+        lines += ["", f"MuJoCo plant / Pinocchio plant, wall time: {_fmt(section['mujoco_over_pinocchio_wall'], 2)}."]
+    if section["rendering_error"] is not None:
+        lines += ["", f"Rendered camera not measured: {section['rendering_error']}"]
+    if section["frames"]:
+        lines += [
+            "",
+            "One image at q0, median of "
+            f"{section['frames'][0]['frames']} (`RenderedView.render`, then `detector.detect`):",
+            "",
+            "| resolution | render [ms] | detect [ms] | render + detect [ms] | images per second | detected |",
+            "|---|---|---|---|---|---|",
+        ]
+        for f in section["frames"]:
+            lines.append(
+                f"| {f['resolution']} | {_fmt(f['render_ms'], 2)} | {_fmt(f['detect_ms'], 2)} | "
+                f"{_fmt(f['frame_ms'], 2)} | {_fmt(1e3 / f['frame_ms'], 0)} | {f['detected']:.0%} |"
+            )
+    lines += ["", "| target | value | met |", "|---|---|---|"]
+    for t in section["targets"]:
+        lines.append(f"| {t['target']} | {t['value']} | {'yes' if t['met'] else 'no'} |")
+    lines.append("")
+    return lines
+
+
 def bench_memory(quick: bool) -> dict:
     duration = 1.0 if quick else 60.0
     cmd = [*COMMAND, "--memory-child", str(duration)]
@@ -710,6 +917,7 @@ def markdown(results: dict) -> str:
         _kernel_line(results["kernel"]),
         "",
         *(_loading_lines(results["loading"]) if "loading" in results else []),
+        *(_sim2real_lines(results["sim2real"]) if "sim2real" in results else []),
         "## Targets (issue 5)",
         "",
         "| target | value | met |",
@@ -757,6 +965,8 @@ def targets(results: dict) -> list[dict]:
         later = max(r["later_s"] for r in results["loading"]["builds"] if "example-robot-data" in r["run"])
         out.append({"target": "build_experiment of an example-robot-data arm <= 20 ms (later calls)",
                     "value": f"{1e3 * later:.1f} ms", "met": later <= 0.020})
+    if "sim2real" in results:
+        out += results["sim2real"]["targets"]
     return out
 
 
@@ -798,6 +1008,7 @@ def run_benchmark(quick: bool = False, out: str = "benchmarks") -> dict:
     results["memory"] = bench_memory(quick)
     results["kernel"] = bench_kernel(quick)
     results["loading"] = bench_loading(quick)
+    results["sim2real"] = bench_sim2real(quick)
     results["targets"] = targets(results)
     with open(os.path.join(out, "results.json"), "w") as fh:
         json.dump(results, fh, indent=2)
@@ -826,12 +1037,15 @@ def exec_single_threaded(argv) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pbvs_redundant.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="few repetitions and short runs (a smoke test)")
-    parser.add_argument("--out", default="benchmarks", help="output folder (default: benchmarks)")
+    parser.add_argument("--out", default=None, help="output folder (default: benchmarks)")
     parser.add_argument("--memory-child", type=float, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--kernel-child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--loading-child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--loading-only", action="store_true",
                         help="only time building runs (robot loading); print it, write nothing")
+    parser.add_argument("--sim2real-only", action="store_true",
+                        help="only the sim2real section; print it, and write sim2real.json into --out if "
+                        "given (never results.md)")
     args = parser.parse_args(argv)
     if args.kernel_child:
         _kernel_child()
@@ -842,10 +1056,19 @@ def main(argv=None) -> int:
     if args.loading_only:
         print("\n".join(_loading_lines(bench_loading(args.quick))))
         return 0
+    if args.sim2real_only:
+        section = bench_sim2real(args.quick)
+        if args.out is not None:
+            os.makedirs(args.out, exist_ok=True)
+            with open(os.path.join(args.out, "sim2real.json"), "w") as fh:
+                json.dump({"mode": "quick" if args.quick else "full", "machine": machine(), "sim2real": section},
+                          fh, indent=2)
+        print("\n".join(_sim2real_lines(section)))
+        return 0
     if args.memory_child is not None:
         _memory_child(args.memory_child)
         return 0
-    results = run_benchmark(args.quick, args.out)
+    results = run_benchmark(args.quick, args.out if args.out is not None else "benchmarks")
     print(markdown(results))
     return 0
 

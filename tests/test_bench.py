@@ -91,15 +91,77 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
     loops = [sims[k]["loop"] for k in ("sim1_like_planar", "panda_tracking")]
     assert loops == ["compiled" if compiled else "python"] * 2
     assert res["memory"]["peak_rss_mib"] > 0 and res["memory"]["status"] == "complete"
-    assert len(res["targets"]) == 7 and all(isinstance(t["met"], bool) for t in res["targets"])
+    assert len(res["targets"]) == 9 and all(isinstance(t["met"], bool) for t in res["targets"])
     assert any("build_experiment" in t["target"] for t in res["targets"])  # robot loading (issue 11)
+    _check_sim2real(res["sim2real"], quick=True)
+    assert res["targets"][-2:] == res["sim2real"]["targets"]
     for r in res["steps"]:
         assert 0 < r["input_checks_us"] < r["step_us"]
     md = (out / "results.md").read_text()
-    assert res["machine"]["cpu"] in md and "Targets" in md
+    assert res["machine"]["cpu"] in md and "Targets" in md and "## sim2real" in md
+
+
+def _check_sim2real(section: dict, quick: bool) -> None:
+    """The structure of the sim2real section: every run, or the ideal-camera ones and why not the rest."""
+    assert section["simulated_s"] == bench.SIM2REAL_DURATION["quick" if quick else "full"]
+    names = [r["name"] for r in section["runs"]]
+    all_runs = [label for label, _, _ in bench.SIM2REAL_RUNS]
+    if section["rendering_error"] is None:
+        assert section["gl_backend"] and names == all_runs
+        assert [f["resolution"] for f in section["frames"]] == ["320x240", "640x480"]
+        for f in section["frames"]:
+            assert 0 < f["render_ms"] and 0 < f["detect_ms"] and f["frame_ms"] > 0, f
+            assert 0.0 <= f["detected"] <= 1.0
+    else:  # no OpenGL context on this machine: the reason is kept instead of numbers
+        assert names == all_runs[:2] and section["frames"] == []
+    for r in section["runs"]:
+        assert r["status"] == "complete", r
+        assert r["mode"] == "sampled" and r["control_period"] == r["dt"] == 1e-3, r
+        assert r["sim_s_per_wall_s"] > 0 and r["wall_us_per_step"] > 0
+        assert r["plant"] == ("pinocchio" if r["name"].startswith("Pinocchio") else "mujoco")
+        if r["resolution"] is None:
+            assert r["camera"] == "ideal" and r["camera_rate_hz"] == 1000.0 and r["vision_share"] is None
+        else:
+            assert r["camera"] == "rendered" and r["camera_rate_hz"] == 30.0 and r["images"] > 0
+            assert 0.0 <= r["detection_rate"] <= 1.0 and r["vision_share"] > 0
+    assert section["mujoco_over_pinocchio_wall"] > 0
+    assert len(section["targets"]) == 2 and all(isinstance(t["met"], bool) for t in section["targets"])
+
+
+@pytest.mark.slow
+def test_sim2real_only_writes_its_section_and_not_the_results(tmp_path):
+    proc = subprocess.run(
+        [*COMMAND, "--sim2real-only", "--quick", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "## sim2real" in proc.stdout and "| target | value | met |" in proc.stdout
+    assert sorted(os.listdir(tmp_path)) == ["sim2real.json"]  # a partial run never writes results.md
+    res = json.loads((tmp_path / "sim2real.json").read_text())
+    assert res["mode"] == "quick" and all(v == "1" for v in res["machine"]["threads"].values())
+    _check_sim2real(res["sim2real"], quick=True)
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:MuJoCo cannot read .dae meshes")
+def test_sim2real_without_opengl_keeps_the_reason_instead_of_numbers(monkeypatch):
+    from pbvs_redundant.vision import gl
+
+    def no_gl():
+        raise gl.RenderingError("no OpenGL renderer could start (tried egl: libEGL.so.1 not found)")
+
+    monkeypatch.setattr(gl, "check_gl", no_gl)
+    section = bench.bench_sim2real(quick=True)
+    _check_sim2real(section, quick=True)
+    assert section["rendering_error"].startswith("no OpenGL renderer could start")
+    assert [t["met"] for t in section["targets"]][1] is False
+    assert section["targets"][1]["value"] == "not measured (no OpenGL context)"
+    text = "\n".join(bench._sim2real_lines(section))
+    assert "Rendered camera not measured: no OpenGL renderer could start (tried egl" in text
+    assert "One image at q0" not in text
 
 
 def test_the_former_command_runs_the_module():
     proc = subprocess.run([sys.executable, SCRIPT, "--help"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "python -m pbvs_redundant.bench" in proc.stdout
+    assert "python -m pbvs_redundant.bench" in proc.stdout and "--sim2real-only" in proc.stdout
