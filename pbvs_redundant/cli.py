@@ -202,6 +202,12 @@ def _summary_line(final: str, status: str, metrics: dict) -> str:
             f"; {metrics['usable_images']} of {metrics.get('images', 0)} images usable, "
             f"longest gap {_number(metrics.get('longest_image_gap'), '.3f')} s"
         )
+    if "median_feature_error_px" in metrics:
+        body += f"; marker corners off by {_number(metrics['median_feature_error_px'], '.3f')} px (median)"
+    if metrics.get("max_contact_force"):
+        body += f"; contact force up to {_number(metrics['max_contact_force'], '.3g')} N"
+    if metrics.get("saturated_fraction"):
+        body += f"; torque saturated at {100 * metrics['saturated_fraction']:.1f} % of the control instants"
     return head + body
 
 
