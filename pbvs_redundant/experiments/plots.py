@@ -227,6 +227,25 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
         )
         _finish(ax, "distance [m]")
         paths.append(_save(fig, os.path.join(directory, "obstacle_distance.png")))
+    if "contact_force" in result and np.any(result["contact_force"] > 0.0):
+        fig = _figure()
+        ax = fig.add_subplot()
+        ax.plot(result.t, result["contact_force"], **_style(0))
+        ax.set_title("contact force of the walls on the arm (MuJoCo plant)", fontsize=10)
+        _finish(ax, "|f| [N]", legend=False)
+        paths.append(_save(fig, os.path.join(directory, "contact_force.png")))
+    if "tau_applied" in result and result.metadata.get("saturated_fraction"):
+        fig = _figure()
+        ax = fig.add_subplot()
+        labels = _joint_labels(result, result["tau"].shape[1])
+        for i, label in enumerate(labels):
+            ax.plot(result.t, result["tau"][:, i], alpha=0.4, **_style(i))
+            ax.plot(result.t, result["tau_applied"][:, i], label=label, **_style(i))
+        ax.set_title(r"commanded $\tau$ (faint) and applied torque (saturated)", fontsize=10)
+        _finish(ax, "torque [N m]")
+        paths.append(_save(fig, os.path.join(directory, "torque_saturation.png")))
+    if "frame_time" in result and len(result["frame_time"]):
+        paths.append(_detection_figure(result, os.path.join(directory, "marker_detection.png")))
     if robot is not None and _is_planar(robot, result):
         fig = _figure(5.0, 5.0)
         ax = fig.add_subplot()
@@ -237,6 +256,27 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
         ax.legend(fontsize=7, loc="best")
         paths.append(_save(fig, os.path.join(directory, "arm.png")))
     return paths
+
+
+def _detection_figure(result: Result, path: str) -> str:
+    """The rendered camera per image: each corner's distance to the pinhole projection of the
+    true corner [px], and the images where the marker was not found."""
+    t, found = result["frame_time"], result["frame_detected"].astype(bool)
+    pixel = float(result.metadata.get("pixel_size", 1.0))
+    error = np.linalg.norm(result["frame_features"] - result["frame_ideal_features"], axis=2) / pixel
+    fig = _figure()
+    ax = fig.add_subplot()
+    for i in range(error.shape[1]):
+        ax.plot(t[found], error[found, i], ".", markersize=3, label=f"corner {i}", color=COLORS[i % len(COLORS)])
+    for lost in t[~found]:
+        ax.axvline(lost, color="#c0392b", alpha=0.3, linewidth=1.0)
+    ax.set_title(
+        f"marker corners: detected vs ideal projection ({int(found.sum())} of {len(t)} images "
+        "detected; red: not detected)",
+        fontsize=9,
+    )
+    _finish(ax, "corner error [px]")
+    return _save(fig, path)
 
 
 def _energy_figure(result: Result, path: str) -> str:
