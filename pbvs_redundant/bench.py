@@ -734,7 +734,8 @@ def _sim2real_targets(section: dict) -> list[dict]:
     return out
 
 
-def _sim2real_lines(section: dict) -> list[str]:
+def _sim2real_lines(section: dict, targets: bool = True) -> list[str]:
+    """The section in markdown; its targets too unless they go into the table of every target."""
     lines = [
         "## sim2real (MuJoCo plant, rendered camera)",
         "",
@@ -777,9 +778,10 @@ def _sim2real_lines(section: dict) -> list[str]:
                 f"| {f['resolution']} | {_fmt(f['render_ms'], 2)} | {_fmt(f['detect_ms'], 2)} | "
                 f"{_fmt(f['frame_ms'], 2)} | {_fmt(1e3 / f['frame_ms'], 0)} | {f['detected']:.0%} |"
             )
-    lines += ["", "| target | value | met |", "|---|---|---|"]
-    for t in section["targets"]:
-        lines.append(f"| {t['target']} | {t['value']} | {'yes' if t['met'] else 'no'} |")
+    if targets:
+        lines += ["", "| target | value | met |", "|---|---|---|"]
+        for t in section["targets"]:
+            lines.append(f"| {t['target']} | {t['value']} | {'yes' if t['met'] else 'no'} |")
     lines.append("")
     return lines
 
@@ -917,7 +919,7 @@ def markdown(results: dict) -> str:
         _kernel_line(results["kernel"]),
         "",
         *(_loading_lines(results["loading"]) if "loading" in results else []),
-        *(_sim2real_lines(results["sim2real"]) if "sim2real" in results else []),
+        *(_sim2real_lines(results["sim2real"], targets=False) if "sim2real" in results else []),
         "## Targets (issue 5)",
         "",
         "| target | value | met |",

@@ -99,6 +99,7 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
         assert 0 < r["input_checks_us"] < r["step_us"]
     md = (out / "results.md").read_text()
     assert res["machine"]["cpu"] in md and "Targets" in md and "## sim2real" in md
+    assert all(md.count(t["target"]) == 1 for t in res["targets"])  # sim2real's in the one table
 
 
 def _check_sim2real(section: dict, quick: bool) -> None:
