@@ -28,6 +28,7 @@ OVERRIDES = {
     "02_paper_reproduction.ipynb": "QUICK = True\nDURATION = 0.3",
     "03_panda_3d.ipynb": "DURATION = 0.3",
     "04_your_own_urdf.ipynb": "DURATION = 0.3",
+    "05_rendered_camera.ipynb": "DURATION = 1.0",
 }
 ABSOLUTE_PATH = re.compile(r"""["'\s(](/(home|work|tmp|root|usr|Users)/|[A-Za-z]:\\\\)""")
 
