@@ -15,6 +15,7 @@ from ..tasks import SecondaryObjective
 from ..tasks.base import OBJECTIVE_GIVEN
 from . import adapter
 from .adapter import DONE
+from .adaptation import ParameterAdaptation
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
 from .layout import Direction, Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts
@@ -212,6 +213,8 @@ class PassivityController:
             the null-space force Z h of the torque h through the null-space inertia
             Z M Z^T that the ``dynamic`` J_n decouples. See docs/null_space_directions.md.
         condition_limit: Stop with SingularityError once cond(J_b) exceeds this.
+        adaptation: A ``ParameterAdaptation``: the model term of (23) uses its estimate
+            theta_hat, and each evaluation leaves theta_hat_dot in its ``rate``.
     """
 
     #: V of (27) is this law's storage function (the ``Controller`` protocol).
@@ -238,9 +241,13 @@ class PassivityController:
         secondary_gain: float = 0.0,
         condition_limit: float = DEFAULT_CONDITION_LIMIT,
         secondary_direction: str = "projected",
+        adaptation: ParameterAdaptation | None = None,
     ):
         secondary_gain = _checked_settings(robot, gains, null_space, secondary_direction, secondary_gain)
         self.robot = robot
+        #: Adapted inertial parameters (control/adaptation.py), or None: the model's, fixed.
+        #: With adaptation the numpy code runs (the compiled step has no regressor yet).
+        self.adaptation = adaptation
         self.secondary_direction = secondary_direction
         self.gains = gains
         self.reference_pose = pin.SE3(reference_pose)
@@ -391,7 +398,7 @@ class PassivityController:
         robot = self.robot
         q, dq = checked_state(robot, q, dq)
         fast = self._fast
-        if fast is None or self._previous_basis is None:
+        if fast is None or self._previous_basis is None or self.adaptation is not None:
             return step_by_update(self, q, dq, measurement, object_pose_estimate, commit)
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
@@ -425,7 +432,7 @@ class PassivityController:
         if self._plan is None:
             self._prepare()
         measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
-        if self.use_kernel and self._previous_basis is not None:
+        if self.use_kernel and self._previous_basis is not None and self.adaptation is None:
             out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
             if out is not None:
                 return out
@@ -496,6 +503,8 @@ class PassivityController:
         tau = M @ qd_ddot
         tau += state.C @ qd_dot
         tau += state.g
+        if self.adaptation is not None:  # the model term with the adapted parameters
+            tau += self.adaptation.torque_and_rate(state.q, dq, qd_dot, qd_ddot, dq_err)
         tau -= J6.T @ nu_c
         if gains.inertia_shaped:
             k = gains.velocity[0]

@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..camera import PinholeCamera
+from ..control.adaptation import ParameterAdaptation
 from ..control.estimator import ExactEstimator, ImageEstimator
 from ..control.kinematic import KinematicController
 from ..control.null_space import decompose
@@ -116,13 +117,14 @@ def build_motion(spec) -> TargetMotion:
     )
 
 
-def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
-    """The plant of ``robot.plant_mass_scale``: every inertia of the arm times the scale.
+def build_plant(robot: Robot, mass_scale: float, payload=None) -> Robot | None:
+    """The plant of ``plant.mass_scale`` and ``plant.payload``: every inertia of the arm times
+    the scale, and a solid sphere of the payload's mass fixed in the camera frame.
 
     Mass, centre of mass and rotational inertia scale together, so M, C and N of (19)
-    are the nominal ones times the scale. None for the nominal plant (scale 1).
+    are the nominal ones times the scale. None for the nominal plant (scale 1, no payload).
     """
-    if mass_scale == 1.0:
+    if mass_scale == 1.0 and payload is None:
         return None
     model = robot.model.copy()
     for i in range(1, model.njoints):
@@ -130,13 +132,41 @@ def build_plant(robot: Robot, mass_scale: float) -> Robot | None:
         model.inertias[i] = pin.Inertia(
             mass_scale * inertia.mass, inertia.lever, mass_scale * inertia.inertia
         )
+    label = f"masses x{mass_scale:g}" if mass_scale != 1.0 else ""
+    if payload is not None:
+        frame = model.frames[robot.camera_frame_id]
+        sphere = 0.4 * payload.mass * payload.radius**2 * np.eye(3)
+        centre = frame.placement.act(np.asarray(payload.position, dtype=float))
+        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(payload.mass, centre, sphere)
+        label = ", ".join(x for x in (label, f"payload {payload.mass:g} kg") if x)
     return Robot(
         model,
         robot.camera_frame,
         task_axes=robot.task_axes,
         gravity=robot.model.gravity.linear,
-        name=f"{robot.name} (plant, masses x{mass_scale:g})",
+        name=f"{robot.name} (plant, {label})",
     )
+
+
+def build_adaptation(spec, robot: Robot):
+    """The ``ParameterAdaptation`` of ``adaptation`` (None when the block is absent)."""
+    if spec is None:
+        return None
+    model = robot.model
+    if spec.links == "payload":
+        joints = [model.frames[robot.camera_frame_id].parentJoint]
+    elif spec.links == "all":
+        joints = list(range(1, model.njoints))
+    else:
+        bodies = {f.name: f.parentJoint for f in model.frames if f.type == pin.FrameType.BODY}
+        unknown = [name for name in spec.links if name not in bodies]
+        if unknown:
+            raise ConfigError(
+                f"adaptation.links: {unknown} are not links of {robot.name}; links: {sorted(bodies)}"
+            )
+        joints = sorted({bodies[name] for name in spec.links})
+    with wrap_errors("adaptation.gain"):
+        return ParameterAdaptation(robot, joints, spec.gain)
 
 
 def sensor_size(cam):
@@ -350,6 +380,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
                 secondary.gain,
                 ctrl.condition_limit,
                 secondary_direction=getattr(secondary, "direction", "projected"),
+                adaptation=build_adaptation(cfg.adaptation, robot),
             )
     with wrap_errors("robot.q0"):
         # The controllers' own test of cond(J_b) against their limit, at the start posture.
@@ -371,7 +402,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             robot.check_task_plane(error_vector(d_inv * g), f"{what} (relative to the reference)")
     sim = cfg.simulation
     mass_scale = cfg.plant.mass_scale * cfg.robot.plant_mass_scale  # one of them is 1 (validated)
-    plant = build_plant(robot, mass_scale)
+    plant = build_plant(robot, mass_scale, cfg.plant.payload)
     mujoco_arm, view = build_mujoco(cfg, robot, obstacles, marker, mass_scale)
     if view is not None:
         check_marker_in_view(view, robot, q0, object_pose, points, camera)

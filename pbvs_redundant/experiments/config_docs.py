@@ -17,6 +17,7 @@ from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
 from .schema import (
+    AdaptationConfig,
     CameraConfig,
     ControllerConfig,
     Disturbance,
@@ -27,6 +28,7 @@ from .schema import (
     Motion,
     ObstacleConfig,
     OccluderConfig,
+    PayloadConfig,
     PlantConfig,
     Pose,
     RobotConfig,
@@ -56,6 +58,8 @@ TABLES: dict[str, Any] = {
     "obstacles": ObstacleConfig,
     "disturbance": Disturbance,
     "plant": PlantConfig,
+    "plant.payload": PayloadConfig,
+    "adaptation": AdaptationConfig,
     "occluders": OccluderConfig,
     "simulation": SimulationConfig,
 }

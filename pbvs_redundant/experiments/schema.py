@@ -43,6 +43,7 @@ from pydantic import (
 )
 
 from ..camera import OPTICAL_AXES
+from ..control.adaptation import ADAPTED_LINKS
 from ..control.estimator import ESTIMATOR_TYPES
 from ..control.null_space import NULL_SPACE_METHODS
 from ..control.passivity import SECONDARY_DIRECTIONS
@@ -90,6 +91,8 @@ CAMERA_MODELS = ("ideal", "rendered")
 TORQUE_LIMIT_WORDS = ("model", "none")
 #: ``plant.joint_damping`` / ``joint_friction``: the word for "the URDF's <dynamics> values".
 URDF_VALUES = "urdf"
+#: ``adaptation.gain`` when it is left out: k of Gamma = k diag(weights) per link (docs/configuration.md).
+DEFAULT_ADAPTATION_GAIN = 1.0
 #: ``camera.resolution`` when it is left out [px].
 DEFAULT_RESOLUTION = [640, 480]
 
@@ -1107,6 +1110,11 @@ class PlantConfig(Section):
             "the nominal model); `robot.plant_mass_scale` is the same key, kept for old configs"
         ),
     ] = 1.0
+    payload: Annotated[
+        PayloadConfig | None,
+        Doc("mapping or null"),
+        Field(description="a mass the simulated arm carries at its camera/tool link, unknown to the model"),
+    ] = None
 
     def needs_mujoco(self) -> list[str]:
         """The keys set here that only the MuJoCo engine models."""
@@ -1116,6 +1124,52 @@ class PlantConfig(Section):
             if getattr(self, key) not in (0.0, [])
             and not (isinstance(getattr(self, key), list) and not any(getattr(self, key)))
         ]
+
+
+class PayloadConfig(Section):
+    """A point-like mass the simulated arm carries and the controller's model does not."""
+
+    mass: Annotated[Positive, Field(description="[kg]")]
+    position: Annotated[
+        Vec3, Field(description="its centre in the camera frame [m] (the camera frame is the tool's)")
+    ] = [0.0, 0.0, 0.0]
+    radius: Annotated[
+        Positive, Field(description="it is a solid sphere of this radius, for its rotational inertia [m]")
+    ] = 0.03
+
+
+def _adapted_links(value):
+    if isinstance(value, str):
+        return text(value, choices=ADAPTED_LINKS)
+    names = text_list(value)
+    if not names:
+        raise Invalid(f"expected {' or '.join(ADAPTED_LINKS)} or a list of link names, got []")
+    return names
+
+
+class AdaptationConfig(Section):
+    """Adaptive dynamics: the model term of (23) with estimated inertial parameters."""
+
+    links: Annotated[
+        Union[Literal[ADAPTED_LINKS], list[str]],  # noqa: UP007
+        _check(_adapted_links),
+        Doc("`payload`, `all` or a list of link names"),
+        Field(
+            description="whose 10 inertial parameters are estimated: `payload` the link that "
+            "carries the camera (and the tool), `all` every link, or links by name (the others "
+            "keep the model's values)"
+        ),
+    ]
+    gain: Annotated[
+        Union[float, list[float]],  # noqa: UP007
+        _check(vector, scalar=True, positive=True),
+        Doc("positive number or 10 per adapted link"),
+        Field(
+            description="Gamma of theta_hat_dot = -Gamma Y^T (q_dot - q_d_dot): a number k gives "
+            "k diag(1, 0.1 (x3), 0.01 (x6)) per link (mass [kg], first moments [kg m], inertias "
+            "[kg m^2]), or 10 positive numbers per adapted link"
+        ),
+    ] = DEFAULT_ADAPTATION_GAIN
 
 
 #: Camera keys that act only in the sampled mode, with the value that means "not used".
@@ -1195,6 +1249,11 @@ class ExperimentConfig(Section):
         Doc(default="see below"),
         Field(default_factory=PlantConfig, description="the simulated arm: engine, friction, limits"),
     ]
+    adaptation: Annotated[
+        AdaptationConfig | None,
+        Doc("mapping or null", "`null`: off"),
+        Field(description="adaptive dynamics (beyond the paper), below"),
+    ] = None
     occluders: Annotated[
         list[OccluderConfig],
         Doc("list"),
@@ -1230,6 +1289,13 @@ class ExperimentConfig(Section):
     def _plant_and_pixels(self):
         """The checks of ``plant``, the rendered camera, the marker and the occluders."""
         plant, cam, sim = self.plant, self.camera, self.simulation
+        if self.adaptation is not None and self.controller.type != "passivity":
+            raise Invalid(
+                "adapts the model term of the passivity-based law (23): needs controller.type: passivity",
+                ("adaptation",),
+            )
+        if plant.payload is not None and plant.engine == "mujoco":
+            raise Invalid("a payload is added to the Pinocchio plant only (plant.engine: pinocchio)", ("plant", "payload"))
         if plant.engine == "pinocchio":
             for key in plant.needs_mujoco():
                 raise Invalid("needs plant.engine: mujoco (the Pinocchio plant has no such term)", ("plant", key))

@@ -163,6 +163,8 @@ class Robot:
             j.shortname() in VECTOR_SPACE_JOINTS for j in model.joints[1:]
         )
         self._scratch = model.createData()
+        self._regressor_data = model.createData()
+        self._zero_velocity = np.zeros(model.nv)
         self._plant = model.createData()
         # 1 above the diagonal, 1/2 on it, 0 below: M = H * M_upper + (H * M_upper)^T.
         self._upper_half = np.triu(np.ones((self.nv, self.nv)), 1) + 0.5 * np.eye(self.nv)
@@ -446,6 +448,28 @@ class Robot:
         camera_pose = pin.updateFramePlacement(model, data, fid)  # a copy, not a view
         self._pass_arguments = (q, dq)
         return J6, J6_dot, camera_pose
+
+    def mixed_regressor(self, q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Y (n, 10 (njoints - 1)) with Y theta = M(q) c + C(q, a) b + N(q), theta the stacked
+        ``inertias[j].toDynamicParameters()`` of every joint's body.
+
+        Pinocchio's regressor is Y(q, v, w) theta = M w + C(q, v) v + N. Its C is the Christoffel
+        one, C(q, a) b = C(q, b) a, so the mixed term follows by polarization:
+        Y(q, 0, c) + (Y(q, a + b, 0) - Y(q, a - b, 0)) / 4 (three regressor calls; the gravity
+        of the last two cancels). Runs on its own Data: the dynamics views are left as they are.
+        """
+        model, data = self.model, self._regressor_data
+        zero = self._zero_velocity
+        out = pin.computeJointTorqueRegressor(model, data, q, zero, c).copy()
+        plus = pin.computeJointTorqueRegressor(model, data, q, a + b, zero).copy()
+        minus = pin.computeJointTorqueRegressor(model, data, q, a - b, zero)
+        out += 0.25 * (plus - minus)
+        return out
+
+    def dynamic_parameters(self) -> np.ndarray:
+        """theta (10 (njoints - 1),): each joint body's [m, m c, I about the joint origin] as
+        ``pinocchio.Inertia.toDynamicParameters`` stacks them, in joint order."""
+        return np.concatenate([self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)])
 
     def views_are_for(self, q: np.ndarray, dq: np.ndarray) -> bool:
         """Whether ``dynamics_views`` hold the last pass at these very arrays (not copies)."""

@@ -31,7 +31,7 @@ def applicable(sim) -> bool:
     ctrl = sim.controller
     if sim.mode != "continuous" or sim.plant is not sim.robot or not sim.robot.vector_space:
         return False
-    if not isinstance(ctrl, PassivityController) or not ctrl.use_kernel:
+    if not isinstance(ctrl, PassivityController) or not ctrl.use_kernel or ctrl.adaptation is not None:
         return False
     plan = ctrl.compiled_plan
     return plan is not None and plan.whole_step and not plan.objective_in_python and plan.compiled_measurement

@@ -27,6 +27,7 @@ from ..se3 import error_vector
 from ..target import Motion, StaticMotion, check_feature_points
 from ..tasks import JointLimitObjective
 from . import compiled as compiled_loop
+from .adaptive import AdaptationRun
 from .recorder import Recorder, progress_bar
 from .plants import MujocoPlant, PinocchioPlant, TorqueLimits
 from .result import Result
@@ -337,6 +338,7 @@ class Simulation:
             return compiled_loop.run_compiled(self, rec, bar)
         h = self.dt
         model = self.robot.model
+        adapt = AdaptationRun.of(self)  # theta_hat of an adaptive law, integrated with the state
         q, dq, g = self.q0.copy(), self.dq0.copy(), pin.SE3(self.estimate_pose)
         dissipated = supplied = supplied_abs = 0.0
         start = time.perf_counter()
@@ -348,7 +350,13 @@ class Simulation:
             for step in range(self.steps + 1):
                 interrupts.check()
                 t = step * h
+                if adapt is not None:
+                    theta = adapt.theta
+                    adapt.use(theta)
                 a1, o1, V, s1, g_co, g_ee, tau_d = self.evaluate(t, q, dq, g, commit=True)
+                if adapt is not None:
+                    V = adapt.storage(V, o1, q)
+                    r1 = adapt.rate()
                 if V0 is None:
                     V0 = V
                 if o1.condition_number > self.condition_warning and not rec.warnings:
@@ -357,6 +365,8 @@ class Simulation:
                 stop = self.stop_reason(t, dq, V, V0, supplied_abs, o1)
                 if step % self.record_every == 0 or step == self.steps or stop is not None:
                     rec.record(t, q, dq, o1, V, s1, dissipated, supplied, g_co, g, self.last_camera_pose)
+                    if adapt is not None:
+                        adapt.record()
                 if stop is not None:
                     raise stop
                 if step == self.steps:
@@ -365,6 +375,8 @@ class Simulation:
                 K1 = o1.estimate_velocity
                 E2 = pin.exp6(0.5 * h * K1)
                 dq2 = dq + 0.5 * h * a1
+                if adapt is not None:
+                    adapt.use(theta + 0.5 * h * r1)
                 a2, o2, _, s2, *_ = self.evaluate(
                     t + 0.5 * h,
                     pin.integrate(model, q, 0.5 * h * dq),
@@ -375,6 +387,9 @@ class Simulation:
                 K2 = pin.Jlog6(E2) @ o2.estimate_velocity
                 E3 = pin.exp6(0.5 * h * K2)
                 dq3 = dq + 0.5 * h * a2
+                if adapt is not None:
+                    r2 = adapt.rate()
+                    adapt.use(theta + 0.5 * h * r2)
                 a3, o3, _, s3, *_ = self.evaluate(
                     t + 0.5 * h,
                     pin.integrate(model, q, 0.5 * h * dq2),
@@ -385,6 +400,9 @@ class Simulation:
                 K3 = pin.Jlog6(E3) @ o3.estimate_velocity
                 E4 = pin.exp6(h * K3)
                 dq4 = dq + h * a3
+                if adapt is not None:
+                    r3 = adapt.rate()
+                    adapt.use(theta + h * r3)
                 a4, o4, _, s4, *_ = self.evaluate(
                     # (step + 1) h, not t + h: the next step's first evaluation has the same
                     # time bit for bit, so the memoized target pose is reused.
@@ -395,6 +413,9 @@ class Simulation:
                     commit=False,
                 )
                 K4 = pin.Jlog6(E4) @ o4.estimate_velocity
+                if adapt is not None:
+                    r4 = adapt.rate()
+                    adapt.advance(theta + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4), t + h)
                 q = pin.integrate(model, q, (h / 6.0) * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4))
                 dq = dq + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
                 g = g * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
@@ -416,6 +437,8 @@ class Simulation:
                 bar(None)
         wall = time.perf_counter() - start
         result = rec.result(status, message, wall)
+        if adapt is not None:
+            adapt.finish(result)
         return finish(result, status, message, error)
 
     def warn_singularity(self, rec, t: float, condition_number: float, stacklevel: int = 3) -> None:

@@ -48,6 +48,7 @@ from ..control.adapter import compiled_step
 from ..control.estimator import ImageEstimator
 from ..control.visual_feedback import disturbance_supply, estimation_supply, storage
 from ..exceptions import StateError
+from .adaptive import AdaptationRun
 
 __all__ = ["MIN_FEATURES", "Image", "SampledCamera"]
 
@@ -360,6 +361,7 @@ def run_sampled(sim, progress=False):
     disturbance = sim.disturbance
     plant = sim.sampled_plant()
     plant.reset(q, dq)
+    adapt = AdaptationRun.of(sim)  # theta_hat of an adaptive law: updated once per period
     limits = sim.torque_limits
     saturated_steps = 0
     max_contact = 0.0
@@ -394,6 +396,9 @@ def run_sampled(sim, progress=False):
             out = controller.compute(state, measurement, g, commit=True)
             g_ee = g.actInv(g_co)
             V = storage(controller.gains, out, g_ee)
+            if adapt is not None:
+                V = adapt.storage(V, out, q)
+                theta_rate = adapt.rate()
             if V0 is None:
                 V0 = V
             supply = 0.0
@@ -416,6 +421,8 @@ def run_sampled(sim, progress=False):
                 )
                 extra["tau_applied"][i] = tau
                 extra["contact_force"][i] = plant.contact_force()
+                if adapt is not None:
+                    adapt.record()
             if stop is not None:
                 raise stop
             if k == steps:
@@ -441,6 +448,8 @@ def run_sampled(sim, progress=False):
                     else:
                         rec.track_state(q, dq)
             g = g * pin.exp6(T * out.estimate_velocity)
+            if adapt is not None:
+                adapt.advance(adapt.theta + T * theta_rate, t + T)
             dissipated += T * out.dissipation
             supplied += T * supply
             supplied_abs += T * abs(supply)
@@ -477,4 +486,6 @@ def run_sampled(sim, progress=False):
         max_contact_force=max_contact,
     )
     cam.finish(result)
+    if adapt is not None:
+        adapt.finish(result)
     return finish(result, status, message, error)
