@@ -244,6 +244,8 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
         ax.set_title(r"commanded $\tau$ (faint) and applied torque (saturated)", fontsize=10)
         _finish(ax, "torque [N m]")
         paths.append(_save(fig, os.path.join(directory, "torque_saturation.png")))
+    if "theta_hat" in result and len(result):
+        paths.append(_parameter_figure(result, os.path.join(directory, "adapted_parameters.png")))
     if "frame_time" in result and len(result["frame_time"]):
         paths.append(_detection_figure(result, os.path.join(directory, "marker_detection.png")))
     if robot is not None and _is_planar(robot, result):
@@ -256,6 +258,34 @@ def run_figures(result: Result, directory: str, robot=None) -> list[str]:
         ax.legend(fontsize=7, loc="best")
         paths.append(_save(fig, os.path.join(directory, "arm.png")))
     return paths
+
+
+def _parameter_figure(result: Result, path: str) -> str:
+    """Adaptive runs: each adapted link's mass and first moments, estimate (solid) against
+    the plant's true value (dashed) and the model's (dotted)."""
+    theta = result["theta_hat"]
+    true = np.asarray(result.metadata["theta_true"], float)
+    model = np.asarray(result.metadata["theta_model"], float)
+    names = result.metadata.get("adapted_joints", [])
+    per_link = 10
+    fig = _figure(6.4, 4.6)
+    axes = fig.subplots(2, 1, sharex=True)
+    for i in range(theta.shape[1] // per_link):
+        label = f"body of {names[i]}" if i < len(names) else f"body {i}"
+        style = _style(i)
+        color = style["color"]
+        axes[0].plot(result.t, theta[:, per_link * i], color=color, linewidth=1.3, label=label)
+        axes[0].axhline(true[per_link * i], color=color, linestyle="--", linewidth=0.8)
+        axes[0].axhline(model[per_link * i], color=color, linestyle=":", linewidth=0.8)
+        moments = theta[:, per_link * i + 1 : per_link * i + 4]
+        axes[1].plot(result.t, np.linalg.norm(moments - true[per_link * i + 1 : per_link * i + 4], axis=1),
+                     color=color, linewidth=1.3)
+    axes[0].set_title("adapted masses: estimate (solid), plant (dashed), model (dotted)", fontsize=10)
+    axes[0].set_ylabel("m [kg]")
+    axes[0].legend(fontsize=7, loc="best")
+    axes[1].set_title("first moments: |m c estimate - m c plant|", fontsize=10)
+    _finish(axes[1], "[kg m]", legend=False)
+    return _save(fig, path)
 
 
 def _detection_figure(result: Result, path: str) -> str:
