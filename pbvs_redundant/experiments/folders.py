@@ -23,6 +23,7 @@ import numpy as np
 from ..exceptions import PbvsError
 from ..simulation.result import Result, json_number
 from .config import dump_config
+from .l2_gain import l2_gain_metrics
 
 __all__ = [
     "SETTLING_TIME",
@@ -197,6 +198,8 @@ def write_run(result: Result, directory: str, robot=None, figures: bool = True) 
     result.save(directory)
     metrics = result.metrics(after=_after_motion(result))
     metrics.update(tracking_metrics(result))
+    # The L2-gain bound of the storage (docs/theory.md): a disturbance or a moving target only.
+    metrics.update(l2_gain_metrics(result, robot))
     metrics = _json_safe(metrics)
     metrics["name"] = result.metadata.get("name", "")
     with open(os.path.join(directory, "metrics.json"), "w", encoding="utf-8") as fh:
