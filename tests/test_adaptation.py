@@ -141,7 +141,6 @@ def test_a_diverging_estimate_stops_the_run_with_the_prefix():
         (["adaptation={links: all, gain: [1, 2]}"], r"adaptation\.gain: .*70 positive numbers"),
         (["adaptation={links: somewhere}"], r"adaptation\.links"),
         (["adaptation={links: all}", "controller.type=kinematic_pbvs"], r"adaptation: .*controller\.type: passivity"),
-        (["plant.payload={mass: 1}", "plant.engine=mujoco"], r"plant\.payload"),
     ],
 )
 def test_bad_adaptation_input_names_the_key(overrides, message):

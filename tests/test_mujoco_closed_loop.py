@@ -151,3 +151,13 @@ def test_planar4_file_loads_the_same_model_for_pinocchio():
     """The collision geometry MuJoCo needs does not change Pinocchio's model of the paper's arm."""
     robot = pb.Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"])
     assert robot.nv == 4 and abs(robot.total_mass() - 23.0) < 1e-9
+
+
+def test_a_payload_weighs_the_same_in_both_engines():
+    """plant.payload: Pinocchio adds it to the camera link's inertia, MuJoCo welds a body there."""
+    overrides = ["adaptation=null"]
+    pinocchio = _run("panda_adaptive_payload.yaml", "pinocchio", *overrides)
+    mujoco = _run("panda_adaptive_payload.yaml", "mujoco", *overrides)
+    nominal = _run("panda_tracking.yaml", "mujoco")
+    assert np.max(np.abs(pinocchio["q"] - mujoco["q"])) <= AGREEMENT
+    assert np.max(np.abs(nominal["q"] - mujoco["q"])) > 1e-3

@@ -228,7 +228,7 @@ def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
 
     with wrap_errors("camera" if rendered else "plant"):
         import_mujoco()  # an unusable MUJOCO_GL is refused here, in one line
-    from ..physics.mujoco_model import build_mujoco_arm
+    from ..physics.mujoco_model import Payload, build_mujoco_arm
 
     intrinsics = scene = None
     if rendered:
@@ -255,6 +255,9 @@ def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
             walls=obstacles,
             timestep=cfg.simulation.dt,
             scene=scene or (),
+            payload=None if not engine or plant.payload is None else Payload(
+                plant.payload.mass, tuple(plant.payload.position), plant.payload.radius
+            ),
         )
     view = None
     if rendered:

@@ -1294,8 +1294,7 @@ class ExperimentConfig(Section):
                 "adapts the model term of the passivity-based law (23): needs controller.type: passivity",
                 ("adaptation",),
             )
-        if plant.payload is not None and plant.engine == "mujoco":
-            raise Invalid("a payload is added to the Pinocchio plant only (plant.engine: pinocchio)", ("plant", "payload"))
+
         if plant.engine == "pinocchio":
             for key in plant.needs_mujoco():
                 raise Invalid("needs plant.engine: mujoco (the Pinocchio plant has no such term)", ("plant", key))

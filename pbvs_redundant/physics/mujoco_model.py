@@ -27,7 +27,7 @@ from ..exceptions import ModelError, StateError
 from ..obstacles import Wall
 from ..robot import Robot
 
-__all__ = ["MESH_FORMATS", "ROOT_JOINT", "MujocoArm", "build_mujoco_arm"]
+__all__ = ["MESH_FORMATS", "ROOT_JOINT", "MujocoArm", "Payload", "build_mujoco_arm"]
 
 #: Mesh file formats MuJoCo 4 decodes (checked: .dae, .ply, .glb, .gltf, .fbx have no decoder).
 MESH_FORMATS = (".stl", ".obj", ".msh")
@@ -155,6 +155,7 @@ def build_mujoco_arm(
     walls: Sequence[Wall] = (),
     timestep: float = 1e-3,
     scene: Sequence[Callable[[mujoco.MjSpec], None]] = (),
+    payload: Payload | None = None,
 ) -> MujocoArm:
     """The MuJoCo model of ``robot``, compiled from ``robot.urdf_source`` by MuJoCo's URDF importer.
 
@@ -174,6 +175,8 @@ def build_mujoco_arm(
         timestep: Integration step of ``mj_step`` [s] (RK4).
         scene: Functions ``f(spec)`` applied to the ``mujoco.MjSpec`` before it is compiled
             (markers, cameras, lights); geoms they add touch nothing.
+        payload: A solid sphere fixed in the camera frame (after ``mass_scale``), as the
+            Pinocchio plant's ``plant.payload``.
 
     Raises:
         ModelError: A Robot without a URDF, a root joint MuJoCo is not given here (planar,
@@ -225,6 +228,8 @@ def build_mujoco_arm(
     _set_joint_parameters(spec, robot, damping, friction, added_armature, where)
     if mass_scale != 1.0:
         _scale_masses(spec, mass_scale)
+    if payload is not None:
+        _add_payload(spec, robot, payload, where)
     wall_geoms = [_add_wall(spec, index, wall) for index, wall in enumerate(walls)]
     for build in scene:
         build(spec)
@@ -502,6 +507,35 @@ def _coordinate_maps(model: mujoco.MjModel, robot: Robot, where: str):
         np.array(continuous, dtype=bool),
         dof_address,
     )
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A solid sphere of ``mass`` [kg] and ``radius`` [m] centred at ``position`` [m] in the camera frame."""
+
+    mass: float
+    position: tuple
+    radius: float
+
+
+def _add_payload(spec: mujoco.MjSpec, robot: Robot, payload: Payload, where: str) -> None:
+    """A massive body welded to the link the camera frame is fixed to."""
+    frames = robot.model.frames
+    camera = frames[robot.camera_frame_id]
+    candidates = [camera] if camera.type == pin.FrameType.BODY else []
+    candidates += [f for f in frames if f.type == pin.FrameType.BODY and f.parentJoint == camera.parentJoint]
+    for frame in candidates:
+        body = spec.body(frame.name)
+        if body is None:
+            continue
+        centre = (frame.placement.inverse() * camera.placement).act(np.asarray(payload.position, dtype=float))
+        child = body.add_body(name="payload", pos=centre)
+        child.ipos = [0.0, 0.0, 0.0]  # the centre of mass at the body's origin (else the compiler copies pos)
+        child.mass = float(payload.mass)
+        child.inertia = [0.4 * payload.mass * payload.radius**2] * 3
+        child.explicitinertial = True
+        return
+    raise ModelError(f'the camera frame "{robot.camera_frame}" of {where} is fixed to no body for a payload')
 
 
 def _camera_body(model: mujoco.MjModel, robot: Robot, where: str) -> tuple[str, np.ndarray]:
