@@ -16,6 +16,9 @@
 #     and the law needs only Y theta_hat to match Y theta along the way, not theta_hat = theta.
 #   - V_a never increases (largest step 0 J); the energy balance with the image estimator is
 #     3.6e-5 V(0) (it is an identity with the exact estimator: tests/test_adaptation.py).
+#   - On MuJoCo's plant (`--set plant.engine=mujoco`: the payload a body welded to the hand, the
+#     law sampled at 1 kHz): 8.1e-8 m and 3.5e-7 rad at the end, below 0.1 mm and 1e-3 rad
+#     from 0.45 s after the stop, the same estimate to 3 digits.
 #   - The numpy code runs the adaptive law (the compiled step declines): 10 s in about 25 s.
 name: panda_adaptive_payload
 description: >-

@@ -12,8 +12,6 @@
 # Measured: see the numbers below, updated by the session that measured them.
 name: sweep_adaptive
 base: panda_tracking.yaml
-set:
-  adaptation: {links: all}
 sweep:
   - grid:
       plant.mass_scale: [1.0, 1.2, 1.5, 2.0]
@@ -23,10 +21,13 @@ sweep:
       adaptation: [null, {links: payload}]
   - grid:
       plant.payload: [{mass: 2.0, position: [0, 0, -0.05]}]
-      adaptation.links: [payload]
-      adaptation.gain: [0.1, 1.0, 10.0, 100.0, 1000.0]
+      adaptation:
+        - {links: payload, gain: 0.1}
+        - {links: payload, gain: 10.0}
+        - {links: payload, gain: 100.0}
+        - {links: payload, gain: 1000.0}
 summary:
-  against: [plant.mass_scale, plant.payload, adaptation.gain]
+  against: [plant.mass_scale, plant.payload]
   metrics:
     - final_tracking_error
     - final_tracking_rotation_error
