@@ -35,6 +35,7 @@ __all__ = [
     "APPLIES_TOLERANCE",
     "ENERGY_TOLERANCE",
     "L2Gain",
+    "METRICS_KEY",
     "PassiveSignals",
     "l2_gain",
     "l2_gain_metrics",
@@ -52,6 +53,9 @@ APPLIES_TOLERANCE = 1e-6
 #: it (1e-2 for the sampled loop, 6e-3 with the linearized image estimate on the Panda, 0.4
 #: with masses 20 % off).
 ENERGY_TOLERANCE = 1e-4
+#: The key of metrics.json that holds ``L2Gain.metrics``: one mapping, so that the sweep
+#: summary's list of top-level numeric metrics (batch/sweep.py ``metric_names``) is unchanged.
+METRICS_KEY = "l2_gain"
 
 
 class PassiveSignals(NamedTuple):
@@ -128,16 +132,17 @@ class L2Gain(NamedTuple):
     applies: bool
 
     def metrics(self) -> dict:
-        """The ``l2_*`` keys of metrics.json."""
+        """What metrics.json holds under ``METRICS_KEY``: bound, bound_kinetic, bound_visual,
+        measured, measured_corrected, channel_ratio, storage_change [J], applies."""
         return {
-            "l2_gain_bound": self.gain_bound,
-            "l2_gain_bound_kinetic": self.kinetic_gain_bound,
-            "l2_gain_bound_visual": self.visual_gain_bound,
-            "l2_gain_measured": self.measured_gain,
-            "l2_gain_measured_corrected": self.corrected_gain,
-            "l2_channel_ratio": self.channel_ratio,
-            "l2_storage_change": self.storage_change,
-            "l2_gain_bound_applies": self.applies,
+            "bound": self.gain_bound,
+            "bound_kinetic": self.kinetic_gain_bound,
+            "bound_visual": self.visual_gain_bound,
+            "measured": self.measured_gain,
+            "measured_corrected": self.corrected_gain,
+            "channel_ratio": self.channel_ratio,
+            "storage_change": self.storage_change,
+            "applies": self.applies,
         }
 
 
@@ -332,7 +337,7 @@ def l2_gain(
 
 
 def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
-    """The ``l2_*`` metrics (``L2Gain.metrics``) of a run of the passivity-based law with a
+    """``{METRICS_KEY: L2Gain.metrics()}`` for a run of the passivity-based law with a
     disturbance or a moving target, rebuilt from ``result.metadata["config"]``; {} for any
     other run (no config, the kinematic baseline, no disturbance and a static target, fewer
     than two finite samples).
@@ -371,4 +376,4 @@ def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
     )
     disturbance = build_disturbance(cfg.disturbance, robot.nv)
     motion = build_motion(cfg.target.motion) if moving else None
-    return l2_gain(result, robot, gains, disturbance, motion).metrics()
+    return {METRICS_KEY: l2_gain(result, robot, gains, disturbance, motion).metrics()}
