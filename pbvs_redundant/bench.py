@@ -583,6 +583,77 @@ def _loading_lines(loading: dict) -> list[str]:
     return lines
 
 
+# ---------------------------------------------------------------------------- adaptation
+#: The target of the adaptation issue: the adaptive step at most this times the step without.
+ADAPTIVE_STEP_LIMIT = 1.5
+
+
+def bench_adaptive(quick: bool) -> dict:
+    """The Panda step with adaptive dynamics (control/adaptation.py) against the step without.
+
+    The adaptive law runs the numpy code (the compiled step has no regressor yet), so it is
+    compared with both the compiled and the numpy step without adaptation; ``regressor`` is
+    the three Pinocchio regressor calls of ``Robot.mixed_regressor`` alone.
+    """
+    from .control.adaptation import ParameterAdaptation
+
+    batches, per_batch = (10, 5) if quick else (61, 10)
+    base = make_case("panda", "dynamic")
+    robot = base.robot
+    payload_joint = robot.model.frames[robot.camera_frame_id].parentJoint
+    cases = {}
+    for label, joints in (("payload", [payload_joint]), ("all", range(1, robot.model.njoints))):
+        case = make_case("panda", "dynamic", robot=robot)
+        case.controller.adaptation = ParameterAdaptation(robot, joints, 1.0)
+        step(case)
+        cases[label] = case
+    step(base)
+    qd_dot, qd_ddot = 0.3 * base.dq, 0.1 * base.dq
+    functions = {
+        "step": lambda: step(base),
+        "numpy": lambda: step_numpy(base),
+        "adaptive_payload": lambda: step(cases["payload"]),
+        "adaptive_all": lambda: step(cases["all"]),
+        "regressor": lambda: robot.mixed_regressor(base.q, base.dq, qd_dot, qd_ddot),
+    }
+    t = _time_interleaved(functions, batches, per_batch)
+    us = {k: v["median_us"] for k, v in t.items()}
+    return {
+        "case": "panda/dynamic",
+        "step_us": us["step"],
+        "numpy_step_us": us["numpy"],
+        "adaptive_payload_us": us["adaptive_payload"],
+        "adaptive_all_us": us["adaptive_all"],
+        "regressor_us": us["regressor"],
+        "payload_over_step": us["adaptive_payload"] / us["step"],
+        "payload_over_numpy_step": us["adaptive_payload"] / us["numpy"],
+        "targets": [
+            {
+                "target": f"adaptive step (links: payload) <= {ADAPTIVE_STEP_LIMIT:g} x the step without",
+                "value": f"{us['adaptive_payload'] / us['step']:.2f} x (numpy code: "
+                f"{us['adaptive_payload'] / us['numpy']:.2f} x the numpy step)",
+                "met": us["adaptive_payload"] / us["step"] <= ADAPTIVE_STEP_LIMIT,
+            }
+        ],
+    }
+
+
+def _adaptive_lines(section: dict) -> list[str]:
+    return [
+        "## Adaptive dynamics (Panda, dynamic null space)",
+        "",
+        "Median [us] of one controller step; the adaptive law runs the numpy code.",
+        "",
+        "| step (compiled) | numpy step | adaptive, payload link | adaptive, all links | regressor (3 calls) |",
+        "|---|---|---|---|---|",
+        f"| {_fmt(section['step_us'])} | {_fmt(section['numpy_step_us'])} | {_fmt(section['adaptive_payload_us'])} | "
+        f"{_fmt(section['adaptive_all_us'])} | {_fmt(section['regressor_us'])} |",
+        "",
+        f"Adaptive (payload) over the compiled step: {section['payload_over_step']:.2f} x; over the numpy "
+        f"step: {section['payload_over_numpy_step']:.2f} x.",
+    ]
+
+
 # ---------------------------------------------------------------------------- sim2real
 #: The set-up of every sim2real run, and its simulated time [s] (full, quick).
 SIM2REAL_CONFIG = "configs/panda_tracking.yaml"
@@ -920,6 +991,7 @@ def markdown(results: dict) -> str:
         "",
         *(_loading_lines(results["loading"]) if "loading" in results else []),
         *(_sim2real_lines(results["sim2real"], targets=False) if "sim2real" in results else []),
+        *(["", *_adaptive_lines(results["adaptive"]), ""] if "adaptive" in results else []),
         "## Targets (issue 5)",
         "",
         "| target | value | met |",
@@ -969,6 +1041,8 @@ def targets(results: dict) -> list[dict]:
                     "value": f"{1e3 * later:.1f} ms", "met": later <= 0.020})
     if "sim2real" in results:
         out += results["sim2real"]["targets"]
+    if "adaptive" in results:
+        out += results["adaptive"]["targets"]
     return out
 
 
@@ -1011,6 +1085,7 @@ def run_benchmark(quick: bool = False, out: str = "benchmarks") -> dict:
     results["kernel"] = bench_kernel(quick)
     results["loading"] = bench_loading(quick)
     results["sim2real"] = bench_sim2real(quick)
+    results["adaptive"] = bench_adaptive(quick)
     results["targets"] = targets(results)
     with open(os.path.join(out, "results.json"), "w") as fh:
         json.dump(results, fh, indent=2)
@@ -1048,7 +1123,15 @@ def main(argv=None) -> int:
     parser.add_argument("--sim2real-only", action="store_true",
                         help="only the sim2real section; print it, and write sim2real.json into --out if "
                         "given (never results.md)")
+    parser.add_argument("--adaptive-only", action="store_true",
+                        help="only the adaptive-dynamics step timing; print it, write nothing")
     args = parser.parse_args(argv)
+    if args.adaptive_only:
+        section = bench_adaptive(args.quick)
+        print("\n".join(_adaptive_lines(section)))
+        for target in section["targets"]:
+            print(f"target: {target['target']}: {target['value']} ({'met' if target['met'] else 'not met'})")
+        return 0
     if args.kernel_child:
         _kernel_child()
         return 0

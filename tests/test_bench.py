@@ -91,14 +91,18 @@ def test_quick_benchmark_writes_complete_results(tmp_path):
     loops = [sims[k]["loop"] for k in ("sim1_like_planar", "panda_tracking")]
     assert loops == ["compiled" if compiled else "python"] * 2
     assert res["memory"]["peak_rss_mib"] > 0 and res["memory"]["status"] == "complete"
-    assert len(res["targets"]) == 9 and all(isinstance(t["met"], bool) for t in res["targets"])
+    assert len(res["targets"]) == 10 and all(isinstance(t["met"], bool) for t in res["targets"])
     assert any("build_experiment" in t["target"] for t in res["targets"])  # robot loading (issue 11)
     _check_sim2real(res["sim2real"], quick=True)
-    assert res["targets"][-2:] == res["sim2real"]["targets"]
+    assert res["targets"][-3:-1] == res["sim2real"]["targets"]
+    adaptive = res["adaptive"]  # the adaptive step against the step without (issue 15)
+    assert res["targets"][-1:] == adaptive["targets"]
+    for key in ("step_us", "numpy_step_us", "adaptive_payload_us", "adaptive_all_us", "regressor_us"):
+        assert np.isfinite(adaptive[key]) and adaptive[key] > 0, key
     for r in res["steps"]:
         assert 0 < r["input_checks_us"] < r["step_us"]
     md = (out / "results.md").read_text()
-    assert res["machine"]["cpu"] in md and "Targets" in md and "## sim2real" in md
+    assert res["machine"]["cpu"] in md and "Targets" in md and "## sim2real" in md and "## Adaptive" in md
     assert all(md.count(t["target"]) == 1 for t in res["targets"])  # sim2real's in the one table
 
 
