@@ -50,7 +50,7 @@ APPLIES_TOLERANCE = 1e-6
 #: Relative tolerance of the recorded energy balance V(t) - V(0) + int D - int supply = 0: the
 #: RK4 error of the shipped configs at dt = 1 ms is below it (1e-5 measured for 10 s of
 #: panda_tracking, 4e-7 for paper_sim1), a law or plant that breaks the balance is far above
-#: it (1e-2 for the sampled loop, 6e-3 with the linearized image estimate on the Panda, 0.4
+#: it (4e-2 for the sampled loop, 6e-3 with the linearized image estimate on the Panda, 0.4
 #: with masses 20 % off).
 ENERGY_TOLERANCE = 1e-4
 #: The key of metrics.json that holds ``L2Gain.metrics``: one mapping, so that the sweep
