@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers import PANDA_FINGERS, ROOT
 
 import pbvs_redundant as pb
-from helpers import PANDA_FINGERS, ROOT
 from pbvs_redundant.control.adaptation import PARAMETERS_PER_BODY, ParameterAdaptation, default_gain_weights
 from pbvs_redundant.exceptions import ConfigError, DivergenceError
 from pbvs_redundant.experiments.build import build_experiment
@@ -58,7 +58,10 @@ def _adaptive(config, *overrides, links="all", gain=1.0):
     [
         (PANDA, ["simulation.duration=1.0", "estimator.type=exact", "robot.plant_mass_scale=1.2"]),
         (SIM1, ["simulation.duration=1.0", "estimator.type=exact", "plant.mass_scale=1.3"]),
-        (PANDA, ["simulation.duration=1.0", "estimator.type=exact", "plant.payload={mass: 1.0, position: [0, 0, -0.05]}"]),
+        (
+            PANDA,
+            ["simulation.duration=1.0", "estimator.type=exact", "plant.payload={mass: 1.0, position: [0, 0, -0.05]}"],
+        ),
     ],
     ids=["panda_heavier", "planar4_heavier", "panda_payload"],
 )
@@ -76,7 +79,9 @@ def test_the_adaptive_storage_balances_when_the_plant_differs_from_the_model(con
 
 def test_without_adaptation_the_mismatch_breaks_the_balance():
     """The same heavier plant without adaptation: V of (27) does not balance (unmodelled work)."""
-    result = build_experiment(PANDA, ["simulation.duration=1.0", "estimator.type=exact", "robot.plant_mass_scale=1.2"]).run()
+    result = build_experiment(
+        PANDA, ["simulation.duration=1.0", "estimator.type=exact", "robot.plant_mass_scale=1.2"]
+    ).run()
     assert result.metrics()["relative_energy_balance_residual"] > 1e-3
 
 

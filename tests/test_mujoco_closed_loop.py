@@ -15,9 +15,9 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers import PAPER_K_C, PLANAR_URDF, ROOT, build_run
 
 import pbvs_redundant as pb
-from helpers import PAPER_K_C, PLANAR_URDF, ROOT, build_run
 from pbvs_redundant.chains import planar_chain_urdf, spatial_chain_urdf
 from pbvs_redundant.exceptions import ConfigError
 from pbvs_redundant.experiments.build import build_experiment
@@ -75,7 +75,10 @@ def _chain_pair(robot, q0, **kwargs):
 @pytest.mark.parametrize(
     "robot, q0",
     [
-        (pb.Robot.from_urdf_string(spatial_chain_urdf(8), "camera", name="chain8"), [0.3, 0.5, -0.2, 0.6, 0.1, -0.4, 0.2, 0.3]),
+        (
+            pb.Robot.from_urdf_string(spatial_chain_urdf(8), "camera", name="chain8"),
+            [0.3, 0.5, -0.2, 0.6, 0.1, -0.4, 0.2, 0.3],
+        ),
         (
             pb.Robot.from_urdf_string(planar_chain_urdf(5, continuous=True), "camera", task_axes=["vx", "vy", "wz"]),
             [0.3, 0.6, -0.5, 0.4, 0.2],
@@ -118,7 +121,8 @@ def test_the_wall_pushes_back_in_sim1_without_the_secondary_objective():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         experiment = build_experiment(
-            os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"), ["simulation.mode=sampled", "plant.engine=mujoco", *overrides]
+            os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"),
+            ["simulation.mode=sampled", "plant.engine=mujoco", *overrides],
         )
     try:
         result = experiment.run()
@@ -136,7 +140,9 @@ def test_pinocchio_only_keys_are_refused_with_the_engine_named():
     with pytest.raises(ConfigError, match=r"plant.joint_damping: expected a number or 4 numbers"):
         _run("paper_sim1_obstacle.yaml", "mujoco", "plant.joint_damping=[0.1,0.2]")
     with pytest.raises(ConfigError, match=r"simulation.mode: plant.engine: mujoco runs the sampled loop"):
-        build_experiment(os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"), ["plant.engine=mujoco", "simulation.mode=continuous"])
+        build_experiment(
+            os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"), ["plant.engine=mujoco", "simulation.mode=continuous"]
+        )
 
 
 def test_old_plant_mass_scale_key_still_works_and_is_not_given_twice():

@@ -15,8 +15,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import ROOT
+
 from pbvs_redundant.cli import main
 from pbvs_redundant.exceptions import ConfigError
 from pbvs_redundant.experiments.build import build_experiment
@@ -96,8 +96,14 @@ def test_an_occluder_hides_the_marker_and_the_loop_recovers():
 def test_a_loss_longer_than_the_timeout_stops_with_the_prefix():
     experiment = build_experiment(
         OCCLUSION,
-        [*SMALL, "simulation.duration=1.5", "target.motion={type: static}", "camera.lighting=[]",
-         "occluders=[{size: [0.4, 0.4, 0.01], depth: 0.2, start: 0.3, end: 1.5, start_offset: [0, 0], end_offset: [0, 0]}]"],
+        [
+            *SMALL,
+            "simulation.duration=1.5",
+            "target.motion={type: static}",
+            "camera.lighting=[]",
+            "occluders=[{size: [0.4, 0.4, 0.01], depth: 0.2, start: 0.3, end: 1.5,"
+            " start_offset: [0, 0], end_offset: [0, 0]}]",
+        ],
     )
     with pytest.raises(Exception) as info:
         experiment.run()
@@ -111,18 +117,36 @@ def test_bad_marker_inputs_name_their_keys():
     with pytest.raises(ConfigError, match=r"target\.marker\.id"):
         build_experiment(CAMERA, [*SMALL, "target.marker.id=100000"])
     with pytest.raises(ConfigError, match=r"target\.marker: the rendered camera finds a fiducial"):
-        build_experiment(CAMERA, [*SMALL, "target.marker=null", "target.points=[[0.05,0.05,0],[-0.05,0.05,0],[-0.05,-0.05,0],[0.05,-0.05,0]]"])
+        build_experiment(
+            CAMERA,
+            [
+                *SMALL,
+                "target.marker=null",
+                "target.points=[[0.05,0.05,0],[-0.05,0.05,0],[-0.05,-0.05,0],[0.05,-0.05,0]]",
+            ],
+        )
     with pytest.raises(ConfigError, match=r"target\.points: the marker's four corners are the feature points"):
-        build_experiment(CAMERA, [*SMALL, "target.points=[[0.05,0.05,0],[-0.05,0.05,0],[-0.05,-0.05,0],[0.05,-0.05,0]]"])
+        build_experiment(
+            CAMERA, [*SMALL, "target.points=[[0.05,0.05,0],[-0.05,0.05,0],[-0.05,-0.05,0],[0.05,-0.05,0]]"]
+        )
     with pytest.raises(ConfigError, match=r"camera\.exposure_noise: acts only with camera\.model: rendered"):
         build_experiment(CAMERA, ["camera.model=ideal", "camera.exposure_noise=1"])
 
 
 def test_a_marker_not_seen_from_q0_is_exit_2_and_nothing_is_written(tmp_path, capsys):
     # 4 m away the 0.1 m tag is 18 px across at 320x240: too small for the detector.
-    code = main(["run", CAMERA, "--out", str(tmp_path / "out"), "--quiet",
-                 *[f"--set={o}" for o in SMALL], "--set=target.initial_pose={position: [0, 0, 4.0]}",
-                 "--set=estimator.initial_pose={position: [0, 0, 4.0]}"])
+    code = main(
+        [
+            "run",
+            CAMERA,
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+            *[f"--set={o}" for o in SMALL],
+            "--set=target.initial_pose={position: [0, 0, 4.0]}",
+            "--set=estimator.initial_pose={position: [0, 0, 4.0]}",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert "target.marker: the marker is not detected in the image rendered at q0" in err
@@ -133,7 +157,10 @@ def test_no_usable_gl_is_exit_2_naming_mujoco_gl(tmp_path):
     env = dict(os.environ, MUJOCO_GL="no-such-backend")
     run = subprocess.run(
         [sys.executable, "-m", "pbvs_redundant", "run", CAMERA, "--out", str(tmp_path / "out"), "--quiet"],
-        env=env, capture_output=True, text=True, timeout=300,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert run.returncode == 2, run.stderr
     lines = run.stderr.strip().splitlines()
@@ -142,8 +169,19 @@ def test_no_usable_gl_is_exit_2_naming_mujoco_gl(tmp_path):
 
 
 def test_run_video_writes_what_the_camera_saw(tmp_path):
-    code = main(["run", CAMERA, "--out", str(tmp_path), "--quiet", "--no-figures", "--video",
-                 *[f"--set={o}" for o in SMALL], "--set=simulation.duration=0.3"])
+    code = main(
+        [
+            "run",
+            CAMERA,
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--no-figures",
+            "--video",
+            *[f"--set={o}" for o in SMALL],
+            "--set=simulation.duration=0.3",
+        ]
+    )
     assert code == 0
     video = tmp_path / "panda_mujoco_camera" / "camera.mp4"
     import cv2
@@ -156,5 +194,7 @@ def test_run_video_writes_what_the_camera_saw(tmp_path):
 
 
 def test_video_needs_the_rendered_camera(tmp_path, capsys):
-    code = main(["run", os.path.join(ROOT, "configs", "panda_mujoco.yaml"), "--out", str(tmp_path), "--video", "--quiet"])
+    code = main(
+        ["run", os.path.join(ROOT, "configs", "panda_mujoco.yaml"), "--out", str(tmp_path), "--video", "--quiet"]
+    )
     assert code == 2 and "--video" in capsys.readouterr().err

@@ -14,8 +14,8 @@ from ..robot import Robot, RobotState
 from ..tasks import SecondaryObjective
 from ..tasks.base import OBJECTIVE_GIVEN
 from . import adapter
-from .adapter import DONE
 from .adaptation import ParameterAdaptation
+from .adapter import DONE
 from .estimator import ExactEstimator, ImageEstimator
 from .extended_space import extended_task_space
 from .layout import Direction, Layout, OutputSlot, Slot, directory, given_layout, output_layout, plan_layouts

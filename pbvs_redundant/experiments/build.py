@@ -137,7 +137,8 @@ def build_plant(robot: Robot, mass_scale: float, payload=None) -> Robot | None:
         frame = model.frames[robot.camera_frame_id]
         sphere = 0.4 * payload.mass * payload.radius**2 * np.eye(3)
         centre = frame.placement.act(np.asarray(payload.position, dtype=float))
-        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(payload.mass, centre, sphere)
+        joint = frame.parentJoint
+        model.inertias[joint] = model.inertias[joint] + pin.Inertia(payload.mass, centre, sphere)
         label = ", ".join(x for x in (label, f"payload {payload.mass:g} kg") if x)
     return Robot(
         model,

@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
+import numpy as np
 from annotated_types import Ge, Gt, Le, Len
 from pydantic import (
     BaseModel,
@@ -1048,7 +1049,9 @@ def _per_joint(value, *, words=()):
         try:
             return vector(value, scalar=True, nonnegative=True)
         except Invalid:
-            raise Invalid(f"expected a number >= 0, a list of them or {' or '.join(words)}, got {describe(value)}") from None
+            raise Invalid(
+                f"expected a number >= 0, a list of them or {' or '.join(words)}, got {describe(value)}"
+            ) from None
     return vector(value, scalar=True, nonnegative=True)
 
 
@@ -1066,6 +1069,18 @@ def _torque_limits(value):
     if isinstance(value, str):
         return text(value, choices=TORQUE_LIMIT_WORDS)
     return vector(value, positive=True)
+
+
+class PayloadConfig(Section):
+    """A point-like mass the simulated arm carries and the controller's model does not."""
+
+    mass: Annotated[Positive, Field(description="[kg]")]
+    position: Annotated[
+        Vec3, Field(description="its centre in the camera frame [m] (the camera frame is the tool's)")
+    ] = [0.0, 0.0, 0.0]
+    radius: Annotated[
+        Positive, Field(description="it is a solid sphere of this radius, for its rotational inertia [m]")
+    ] = 0.03
 
 
 class PlantConfig(Section):
@@ -1117,25 +1132,9 @@ class PlantConfig(Section):
     ] = None
 
     def needs_mujoco(self) -> list[str]:
-        """The keys set here that only the MuJoCo engine models."""
-        return [
-            key
-            for key in ("joint_damping", "joint_friction", "armature")
-            if getattr(self, key) not in (0.0, [])
-            and not (isinstance(getattr(self, key), list) and not any(getattr(self, key)))
-        ]
-
-
-class PayloadConfig(Section):
-    """A point-like mass the simulated arm carries and the controller's model does not."""
-
-    mass: Annotated[Positive, Field(description="[kg]")]
-    position: Annotated[
-        Vec3, Field(description="its centre in the camera frame [m] (the camera frame is the tool's)")
-    ] = [0.0, 0.0, 0.0]
-    radius: Annotated[
-        Positive, Field(description="it is a solid sphere of this radius, for its rotational inertia [m]")
-    ] = 0.03
+        """The keys set here (not zero) that only the MuJoCo engine models."""
+        values = {key: getattr(self, key) for key in ("joint_damping", "joint_friction", "armature")}
+        return [key for key, v in values.items() if isinstance(v, str) or np.any(np.asarray(v) != 0.0)]
 
 
 def _adapted_links(value):
@@ -1318,7 +1317,10 @@ class ExperimentConfig(Section):
                 )
             if cam.image_size is not None and cam.pixel_size is not None:
                 width, height = (cam.pixel_size * r for r in cam.resolution)
-                if not (math.isclose(width, cam.image_size[0], rel_tol=1e-6) and math.isclose(height, cam.image_size[1], rel_tol=1e-6)):
+                consistent = math.isclose(width, cam.image_size[0], rel_tol=1e-6) and math.isclose(
+                    height, cam.image_size[1], rel_tol=1e-6
+                )
+                if not consistent:
                     raise Invalid(
                         f"camera.resolution {cam.resolution} px of {cam.pixel_size:g} m make a "
                         f"{width:.6g} x {height:.6g} m sensor, not {cam.image_size}; give image_size "

@@ -28,8 +28,8 @@ from ..target import Motion, StaticMotion, check_feature_points
 from ..tasks import JointLimitObjective
 from . import compiled as compiled_loop
 from .adaptive import AdaptationRun
-from .recorder import Recorder, progress_bar
 from .plants import MujocoPlant, PinocchioPlant, TorqueLimits
+from .recorder import Recorder, progress_bar
 from .result import Result
 from .sampled import SampledCamera, run_sampled
 from .stops import STOPPING, deferred_interrupts, finish, stop_status

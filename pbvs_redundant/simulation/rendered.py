@@ -96,8 +96,18 @@ class RenderedView:
         keep_frames: Keep every image (JPEG, corners drawn) for a video.
     """
 
-    def __init__(self, arm, intrinsics, marker, facing="+z", occluders=(), exposure_noise=0.0,
-                 lighting=(), seed=0, keep_frames=False):
+    def __init__(
+        self,
+        arm,
+        intrinsics,
+        marker,
+        facing="+z",
+        occluders=(),
+        exposure_noise=0.0,
+        lighting=(),
+        seed=0,
+        keep_frames=False,
+    ):
         import mujoco
 
         from ..vision.detect import MarkerDetector
