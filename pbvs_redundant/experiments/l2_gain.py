@@ -336,6 +336,10 @@ def l2_gain(
     )
 
 
+#: Top-level metric -> its key in the ``l2_gain`` mapping: the bound gamma and the ratio measured.
+HEADLINE_METRICS = {"l2_gain_bound": "bound", "l2_gain_measured": "measured"}
+
+
 def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
     """``{METRICS_KEY: L2Gain.metrics()}`` for a run of the passivity-based law with a
     disturbance or a moving target, rebuilt from ``result.metadata["config"]``; {} for any
@@ -376,4 +380,6 @@ def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
     )
     disturbance = build_disturbance(cfg.disturbance, robot.nv)
     motion = build_motion(cfg.target.motion) if moving else None
-    return {METRICS_KEY: l2_gain(result, robot, gains, disturbance, motion).metrics()}
+    gain = l2_gain(result, robot, gains, disturbance, motion).metrics()
+    # The two headline numbers also at the top level, where sweep summaries read metrics.
+    return {METRICS_KEY: gain, **{name: gain[key] for name, key in HEADLINE_METRICS.items() if key in gain}}

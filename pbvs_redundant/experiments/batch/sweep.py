@@ -306,8 +306,9 @@ def metric_names() -> tuple[tuple[str, ...], str]:
     metric that some run can have is there. Lists and flags are left out: they are not
     plotted.
     """
-    from ...simulation.result import Result
+    from ...simulation.result import SAMPLED_METRICS, Result
     from ..folders import SETTLING_TIME, tracking_metrics
+    from ..l2_gain import HEADLINE_METRICS
 
     t = np.linspace(0.0, 4.0 * SETTLING_TIME, 5)
     k, n, r = len(t), 3, 1
@@ -323,11 +324,13 @@ def metric_names() -> tuple[tuple[str, ...], str]:
     # The sampled mode's camera counts too (images, usable_images, longest_image_gap).
     meta = {"reference_pose": np.eye(4).tolist(), "wall_time": 1.0,
             "config": {"target": {"motion": motion}},
-            "images": 1, "usable_images": 1, "longest_image_gap": 0.0}  # fmt: skip
+            "images": 1, "usable_images": 1, "longest_image_gap": 0.0,
+            # The plant's and the rendered camera's (the sampled loop's metadata).
+            **{name: 0.0 for name in SAMPLED_METRICS}}  # fmt: skip
     result = Result(arrays, meta)
     after = result.metrics(after=motion["duration"])
     timed = [m for m in after if m not in result.metrics()]
-    written = {**after, **tracking_metrics(result)}
+    written = {**after, **tracking_metrics(result), **{name: 0.0 for name in HEADLINE_METRICS}}
     names = tuple(
         sorted(
             m
