@@ -144,7 +144,6 @@ class RenderedView:
     # ------------------------------------------------------------------ one image
     def render(self, t: float, q, camera_pose: pin.SE3, object_pose: pin.SE3) -> np.ndarray:
         """The image (H, W, 3) uint8 the eye sees at time t: arm at q, target at g_wo."""
-        import mujoco
 
         from ..vision.scene import park, set_mocap_pose
 
@@ -159,9 +158,7 @@ class RenderedView:
                 park(model, data, occluder_name(i))
             else:
                 set_mocap_pose(model, data, occluder_name(i), camera_pose * pose)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
-        image = self.renderer.render(data)
+        image = self.renderer.render(data)  # runs MuJoCo's kinematics on data first
         return self._expose(t, image)
 
     def _expose(self, t: float, image: np.ndarray) -> np.ndarray:
