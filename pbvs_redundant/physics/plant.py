@@ -48,6 +48,9 @@ class MujocoPlant:
         self._is_wall = np.zeros(arm.model.ngeom, dtype=bool)
         self._is_wall[arm.wall_geom_ids] = True
         self._wrench = np.zeros(6)
+        # Live views of MuJoCo's counters of a state it gave up on (reading them through
+        # data.warning each step costs five times more).
+        self._bad_state = [self.data.warning[kind] for kind in BAD_STATE_WARNINGS]
 
     def reset(self, q, dq) -> None:
         """Start over at Pinocchio's (q (nq,), dq (nv,) [rad/s or m/s]), time 0, no force applied."""
@@ -69,12 +72,11 @@ class MujocoPlant:
             raise NonFiniteError(f"tau has non-finite entries: {tau}")
         if int(substeps) != substeps or substeps < 1:
             raise StateError(f"substeps must be a whole number >= 1, got {substeps!r}")
-        warnings = self.data.warning
-        before = [warnings[kind].number for kind in BAD_STATE_WARNINGS]
+        before = [counter.number for counter in self._bad_state]
         self.data.qfrc_applied[self.arm.dof_address] = tau
         for _ in range(int(substeps)):
             mujoco.mj_step(self.model, self.data)
-        if [warnings[kind].number for kind in BAD_STATE_WARNINGS] != before:
+        if [counter.number for counter in self._bad_state] != before:
             raise DivergenceError(
                 f"MuJoCo's state of {self.arm.robot_name} became non-finite or huge before "
                 f"t = {self.data.time:.6g} s (MuJoCo then resets the arm to its default pose)"

@@ -242,7 +242,7 @@ class Simulation:
         """Whether the target never moves (then it supplies no power to (27))."""
         return isinstance(self.motion, StaticMotion)
 
-    def _target_at(self, t: float):
+    def target_at(self, t: float):
         """(g_wo(t), V_wo(t)) of the target (V_wo None when static), memoized per t.
 
         RK4 evaluates at t, t + h/2 twice and t + h, and the next step starts at t + h, so
@@ -268,7 +268,7 @@ class Simulation:
     def evaluate(self, t: float, q, dq, g_bar: pin.SE3, commit: bool):
         """One evaluation of the closed loop at (t, q, dq, g_bar): the plant's acceleration, the
         controller's output, V of (27) (at committed evaluations), the supply, g_co, g_ee, tau_d."""
-        g_wo, V_wo = self._target_at(t)
+        g_wo, V_wo = self.target_at(t)
         self._g_wo = g_wo
         # The controller's step runs the robot's Pinocchio pass, then asks _measure for the
         # features the camera sees from there.

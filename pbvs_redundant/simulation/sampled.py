@@ -380,7 +380,7 @@ def run_sampled(sim, progress=False):
             t = k * T
             state = robot.update(q, dq)
             g_wc = state.camera_pose
-            g_wo = sim.motion.pose(t, sim.world_object_pose)
+            g_wo, V_wo = sim.target_at(t)  # V_wo None for a static target
             g_co = g_wc.actInv(g_wo)
             if cam.due(t, h):
                 cam.capture(t, g_co, g_wc, q)
@@ -405,7 +405,6 @@ def run_sampled(sim, progress=False):
             if disturbance is not None:
                 supply += disturbance_supply(out, np.asarray(disturbance(t), float))
             if not static:
-                V_wo = sim.motion.body_velocity(t, sim.world_object_pose)
                 supply += estimation_supply(controller.gains, g_ee, V_wo)
             rec.track(t, q, dq, out, V, V - V0 + dissipated - supplied, g_co, g, g_wc)
             stop = sim.stop_reason(t, dq, V, V0, supplied_abs, out)
