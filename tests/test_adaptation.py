@@ -151,3 +151,30 @@ def test_a_diverging_estimate_stops_the_run_with_the_prefix():
 def test_bad_adaptation_input_names_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message):
         build_experiment(PANDA, ["simulation.duration=0.01", *overrides])
+
+
+def test_the_adaptive_step_is_the_same_compiled_and_numpy():
+    """The compiled step gives q_d_dot and q_d_ddot, the regressor term follows on Pinocchio:
+    the torque and theta_hat_dot equal the numpy code's (Panda, random states)."""
+    from helpers import random_state
+
+    runs = {}
+    for kernel in (True, False):
+        experiment = _adaptive(PANDA, "simulation.duration=0.01", links="all")
+        controller = experiment.controller
+        controller.use_kernel = kernel
+        adaptation = controller.adaptation
+        adaptation.estimate = adaptation.nominal * 1.1  # an estimate away from the model
+        features = experiment.estimator.measure(experiment.simulation.object_pose)
+        g_bar = experiment.simulation.estimate_pose
+        outputs = []
+        for seed in range(4):
+            q, dq = random_state(experiment.robot, seed, speed=0.5)
+            controller.step(q, dq, features, g_bar)  # commit a basis: the compiled step needs one
+            out = controller.step(q, dq, features, g_bar)
+            outputs.append((out.torque.copy(), adaptation.rate.copy(), out.desired_joint_acceleration.copy()))
+        runs[kernel] = outputs
+    for (tau_c, rate_c, acc_c), (tau_n, rate_n, acc_n) in zip(runs[True], runs[False], strict=True):
+        assert np.max(np.abs(tau_c - tau_n)) <= 1e-9 * max(1.0, np.max(np.abs(tau_n)))
+        assert np.max(np.abs(rate_c - rate_n)) <= 1e-9 * max(1.0, np.max(np.abs(rate_n)))
+        assert np.max(np.abs(acc_c - acc_n)) <= 1e-9 * max(1.0, np.max(np.abs(acc_n)))

@@ -18,6 +18,8 @@ VECTORS_N = (
     "desired_joint_velocity",
     "joint_velocity_error",
 )
+#: Vectors stored past the head (not recorded per sample): q_d_ddot, which the adaptive law reads.
+VECTORS_N_UNRECORDED = ("desired_joint_acceleration",)
 SCALARS = ("dissipation", "kinetic_storage", "control_storage", "objective_value")
 
 
@@ -30,7 +32,7 @@ def step(planar6):
     ext = extended_task_space(state, planar6.axes, "dynamic")
     n = planar6.n
     fields, start = {}, 1.0
-    for name in VECTORS_6 + VECTORS_N:
+    for name in VECTORS_6 + VECTORS_N + VECTORS_N_UNRECORDED:
         size = 6 if name in VECTORS_6 else n
         fields[name] = start + np.arange(size)
         start += 100.0
@@ -105,6 +107,8 @@ def test_the_layout_tiles_the_packed_array(step):
     head = lay["head"][1]
     for name in VECTORS_6 + VECTORS_N + SCALARS + ("manipulability", "condition_number"):
         assert lay[name][1] <= head, name
+    for name in VECTORS_N_UNRECORDED:
+        assert lay[name][0] >= head, name
     assert lay["jacobian"][2] == (6, 6) and lay["basis"][2] == (3, 6) and lay["singular_values"][2] == (3,)
     assert ControlOutput.layout(6, 3) is ControlOutput.layout(6, 3)  # built once per (n, m)
     assert ControlOutput.size(7, 6) != ControlOutput.size(6, 3)

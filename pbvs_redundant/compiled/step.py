@@ -169,6 +169,7 @@ def controller_step(M, M_inv, C, g, J6, J6_dot, q, dq, previous, svd_start, H_ba
     else:
         Jn_dot_qd = np.empty(0)
     qd_ddot = joint_acceleration(J_e_dot, J_e_inv, xed_dot, qd_dot, Jn_dot_qd)
+    part(out, plan_i, OutputSlot.desired_joint_acceleration, n)[:] = qd_ddot
     dissipation_xi, kinetic = torque(
         Ms, C, g, J6, J_e, nu_c, dq, qd_dot, qd_ddot, xi, part(plan_f, plan_i, FloatSlot.velocity_gain, n), shaped,
         part(out, plan_i, OutputSlot.joint_velocity_error, n), part(out, plan_i, OutputSlot.torque, n),

@@ -181,6 +181,7 @@ class KinematicController:
             desired_velocity=xed,
             desired_acceleration=nan,
             desired_joint_velocity=qd_dot,
+            desired_joint_acceleration=nan,
             joint_velocity_error=dq_err,
             dissipation=float("nan"),
             kinetic_storage=0.5 * float(dq_err @ (state.M @ dq_err)),

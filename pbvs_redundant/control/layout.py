@@ -191,6 +191,7 @@ OUTPUT_EXTENDED = (
     Field("basis_rate", ("r", "n")),
     Field("inertia", ("n", "n"), fill=math.nan),
     Field("coriolis", ("n", "n"), fill=math.nan),
+    Field("desired_joint_acceleration", ("n",)),  # q_d_ddot = d/dt (J_e^-1 x_ed_dot), for the regressor
     Field("rate_pending", (), fill=0.0),
 )
 OUTPUT_FIELDS = OUTPUT_RECORDED + OUTPUT_EXTENDED

@@ -48,6 +48,7 @@ class ControlOutput:
         desired_velocity: x_ed_dot = [u_d; xnd_dot] of (17) (n,).
         desired_acceleration: x_ed_ddot, its exact time derivative (n,).
         desired_joint_velocity: q_d_dot = J_e^-1 x_ed_dot (n,).
+        desired_joint_acceleration: q_d_ddot = J_e^-1 x_ed_ddot + d/dt(J_e^-1) x_ed_dot (n,).
         joint_velocity_error: J_e^-1 xi_e = dq - q_d_dot (n,).
         null_space_velocity: xnd_dot of (18) (r,).
         null_space_velocity_error: xi_n = x_n_dot - xnd_dot (r,).
@@ -67,7 +68,8 @@ class ControlOutput:
 
     _fields = (
         "torque", "estimator_input", "estimate_velocity", "control_error", "estimation_error", "velocity_error",
-        "desired_velocity", "desired_acceleration", "desired_joint_velocity", "joint_velocity_error",
+        "desired_velocity", "desired_acceleration", "desired_joint_velocity", "desired_joint_acceleration",
+        "joint_velocity_error",
         "null_space_velocity", "null_space_velocity_error", "dissipation", "kinetic_storage", "control_storage",
         "objective_value", "manipulability", "condition_number", "extended",
     )
@@ -81,6 +83,7 @@ class ControlOutput:
     desired_velocity = _Field()
     desired_acceleration = _Field()
     desired_joint_velocity = _Field()
+    desired_joint_acceleration = _Field()
     joint_velocity_error = _Field()
     null_space_velocity = _Field()
     null_space_velocity_error = _Field()

@@ -246,7 +246,7 @@ class PassivityController:
         secondary_gain = _checked_settings(robot, gains, null_space, secondary_direction, secondary_gain)
         self.robot = robot
         #: Adapted inertial parameters (control/adaptation.py), or None: the model's, fixed.
-        #: With adaptation the numpy code runs (the compiled step has no regressor yet).
+        #: The compiled step computes the rest of the law; the regressor term follows on Pinocchio.
         self.adaptation = adaptation
         self.secondary_direction = secondary_direction
         self.gains = gains
@@ -398,7 +398,7 @@ class PassivityController:
         robot = self.robot
         q, dq = checked_state(robot, q, dq)
         fast = self._fast
-        if fast is None or self._previous_basis is None or self.adaptation is not None:
+        if fast is None or self._previous_basis is None:
             return step_by_update(self, q, dq, measurement, object_pose_estimate, commit)
         J6, J6_dot, camera_pose = robot.dynamics_pass(q, dq)
         if callable(measurement):
@@ -411,7 +411,16 @@ class PassivityController:
         if commit:
             start, stop, shape = fast.basis
             self._previous_basis = out.packed[start:stop].reshape(shape)
+        if self.adaptation is not None:
+            self._adapt(out, q, dq)
         return out
+
+    def _adapt(self, out: ControlOutput, q: np.ndarray, dq: np.ndarray) -> None:
+        """The compiled step's torque with the adapted model term (the regressor runs on
+        Pinocchio, after the step gave q_d_dot and q_d_ddot); theta_hat_dot in ``rate``."""
+        out.torque[:] += self.adaptation.torque_and_rate(
+            q, dq, out.desired_joint_velocity, out.desired_joint_acceleration, out.joint_velocity_error
+        )
 
     def compute(
         self,
@@ -432,9 +441,11 @@ class PassivityController:
         if self._plan is None:
             self._prepare()
         measurement = checked_measurement(self.estimator, measurement, object_pose_estimate)
-        if self.use_kernel and self._previous_basis is not None and self.adaptation is None:
+        if self.use_kernel and self._previous_basis is not None:
             out = self._compute_compiled(state, measurement, object_pose_estimate, commit)
             if out is not None:
+                if self.adaptation is not None:
+                    self._adapt(out, state.q, state.dq)
                 return out
         return self._compute_numpy(state, measurement, object_pose_estimate, commit)
 
@@ -531,6 +542,7 @@ class PassivityController:
             desired_velocity=xed,
             desired_acceleration=xed_dot,
             desired_joint_velocity=qd_dot,
+            desired_joint_acceleration=qd_ddot,
             joint_velocity_error=dq_err,
             dissipation=dissipation,
             kinetic_storage=0.5 * float(dq_err @ M_dq_err),
