@@ -19,7 +19,8 @@
 #   - On MuJoCo's plant (`--set plant.engine=mujoco`: the payload a body welded to the hand, the
 #     law sampled at 1 kHz): 8.1e-8 m and 3.5e-7 rad at the end, below 0.1 mm and 1e-3 rad
 #     from 0.45 s after the stop, the same estimate to 3 digits.
-#   - The numpy code runs the adaptive law (the compiled step declines): 10 s in about 25 s.
+#   - The compiled step computes the law, the regressor term follows on Pinocchio; the Python
+#     loop integrates theta_hat (the compiled loop does not yet): 10 s in about 11 s.
 name: panda_adaptive_payload
 description: >-
   panda_tracking with an unknown 1 kg payload at the hand: the simulated arm carries it, the

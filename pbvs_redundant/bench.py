@@ -591,9 +591,10 @@ ADAPTIVE_STEP_LIMIT = 1.5
 def bench_adaptive(quick: bool) -> dict:
     """The Panda step with adaptive dynamics (control/adaptation.py) against the step without.
 
-    The adaptive law runs the numpy code (the compiled step has no regressor yet), so it is
-    compared with both the compiled and the numpy step without adaptation; ``regressor`` is
-    the three Pinocchio regressor calls of ``Robot.mixed_regressor`` alone.
+    The adaptive step is the compiled step and then the regressor term on Pinocchio
+    (``PassivityController._adapt``); it is compared with the compiled and the numpy step
+    without adaptation; ``regressor`` is the three Pinocchio regressor calls of
+    ``Robot.mixed_regressor`` alone.
     """
     from .control.adaptation import ParameterAdaptation
 
@@ -642,7 +643,7 @@ def _adaptive_lines(section: dict) -> list[str]:
     return [
         "## Adaptive dynamics (Panda, dynamic null space)",
         "",
-        "Median [us] of one controller step; the adaptive law runs the numpy code.",
+        "Median [us] of one controller step; the adaptive one is the compiled step, then the regressor term.",
         "",
         "| step (compiled) | numpy step | adaptive, payload link | adaptive, all links | regressor (3 calls) |",
         "|---|---|---|---|---|",
