@@ -1328,7 +1328,8 @@ class ExperimentConfig(Section):
                         ("camera", "image_size"),
                     )
         needs = [key for key, on in (("plant.engine: mujoco", plant.engine == "mujoco"),
-                                     ("camera.model: rendered", cam.model == "rendered")) if on]
+                                     ("camera.model: rendered", cam.model == "rendered"),
+                                     ("plant.torque_limits", plant.torque_limits != "none")) if on]
         if needs and sim.mode == "continuous":
             if "mode" in sim.model_fields_set:
                 raise Invalid(
