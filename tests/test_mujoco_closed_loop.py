@@ -141,7 +141,8 @@ def test_pinocchio_only_keys_are_refused_with_the_engine_named():
         _run("paper_sim1_obstacle.yaml", "mujoco", "plant.joint_damping=[0.1,0.2]")
     with pytest.raises(ConfigError, match=r"simulation.mode: plant.torque_limits runs the sampled loop"):
         build_experiment(
-            os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"), ["plant.torque_limits=model", "simulation.mode=continuous"]
+            os.path.join(CONFIGS, "paper_sim1_obstacle.yaml"),
+            ["plant.torque_limits=model", "simulation.mode=continuous"],
         )
     with pytest.raises(ConfigError, match=r"simulation.mode: plant.engine: mujoco runs the sampled loop"):
         build_experiment(
