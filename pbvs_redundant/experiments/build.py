@@ -276,11 +276,10 @@ def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
     return (arm if engine else None), view
 
 
-def check_marker_in_view(view, robot: Robot, q0, object_pose, points, camera) -> None:
+def check_marker_in_view(view, robot: Robot, q0, object_pose) -> None:
     """Refuse a start where the rendered camera does not find the marker (before any run)."""
     g_wc = robot.camera_pose(q0)
-    ideal = camera.project_pose(object_pose, points)
-    if not view.detects(q0, g_wc, g_wc * object_pose, ideal):
+    if not view.detects(q0, g_wc, g_wc * object_pose):
         raise ConfigError(
             "target.marker: the marker is not detected in the image rendered at q0 (target at "
             f"{np.round(object_pose.translation, 3).tolist()} m in the camera frame); bring it "
@@ -409,7 +408,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     plant = build_plant(robot, mass_scale, cfg.plant.payload)
     mujoco_arm, view = build_mujoco(cfg, robot, obstacles, marker, mass_scale)
     if view is not None:
-        check_marker_in_view(view, robot, q0, object_pose, points, camera)
+        check_marker_in_view(view, robot, q0, object_pose)
     with wrap_errors("simulation"):
         simulation = Simulation(
             robot,

@@ -188,7 +188,7 @@ class RenderedView:
             self.frames.append(self._frame(image, detection))
         return features.copy()
 
-    def detects(self, q, camera_pose: pin.SE3, object_pose: pin.SE3, ideal=None) -> bool:
+    def detects(self, q, camera_pose: pin.SE3, object_pose: pin.SE3) -> bool:
         """Whether the marker is found in the image at (q, g_wc, g_wo) (nothing recorded)."""
         image = self.render(0.0, q, camera_pose, object_pose)
         return bool(self.detector.detect(image).found)
