@@ -1,18 +1,18 @@
 #!/usr/bin/env bash
-# Install the system GL libraries MuJoCo's offscreen renderer needs (the rendered camera,
-# tests/test_vision.py and the rendered-camera runs): Mesa's EGL (libegl1, libgl1-mesa-dri)
-# and, as the fallback, OSMesa (libosmesa6). Nothing is done when they are already there.
+# Install a system OpenGL that MuJoCo's offscreen renderer can use (the rendered camera,
+# tests/test_vision.py, tests/test_rendered_camera.py and notebook 05): Mesa's EGL
+# (libegl1, libgl1-mesa-dri, libegl-mesa0) or, failing that, OSMesa (libosmesa6). Nothing is
+# done when one of them is already there.
 set -euo pipefail
 
 have() { ldconfig -p 2>/dev/null | grep -q "$1"; }
 
-missing=()
-have "libEGL.so.1" || missing+=(libegl1)
-have "libGLX_mesa.so.0\|libEGL_mesa.so.0" || missing+=(libgl1-mesa-dri libegl-mesa0)
-have "libOSMesa.so" || missing+=(libosmesa6)
-
-if [ ${#missing[@]} -eq 0 ]; then
-    echo "install-gl: EGL and OSMesa already installed"
+if have "libEGL.so.1" && have "libEGL_mesa.so.0"; then
+    echo "install-gl: Mesa's EGL is installed"
+    exit 0
+fi
+if have "libOSMesa.so"; then
+    echo "install-gl: OSMesa is installed"
     exit 0
 fi
 
@@ -21,11 +21,12 @@ if [ "$(id -u)" -ne 0 ]; then
     if command -v sudo >/dev/null 2>&1; then
         SUDO="sudo"
     else
-        echo "install-gl: not root and no sudo; install the Debian packages ${missing[*]} by hand" >&2
+        echo "install-gl: not root and no sudo; install libegl1 libgl1-mesa-dri (or libosmesa6) by hand" >&2
         exit 1
     fi
 fi
 
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update
-$SUDO apt-get install -y --no-install-recommends "${missing[@]}"
+$SUDO apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri libegl-mesa0 \
+    || $SUDO apt-get install -y --no-install-recommends libosmesa6

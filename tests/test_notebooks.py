@@ -30,6 +30,8 @@ OVERRIDES = {
     "04_your_own_urdf.ipynb": "DURATION = 0.3",
     "05_rendered_camera.ipynb": "DURATION = 1.0",
 }
+#: Notebooks that render with MuJoCo offscreen: skipped, with the reason, without OpenGL.
+RENDERING = {"05_rendered_camera.ipynb"}
 ABSOLUTE_PATH = re.compile(r"""["'\s(](/(home|work|tmp|root|usr|Users)/|[A-Za-z]:\\\\)""")
 
 
@@ -56,6 +58,13 @@ def test_notebook_is_stored_clean(path):
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
 def test_notebook_runs(path):
+    if os.path.basename(path) in RENDERING:
+        from pbvs_redundant.vision.gl import RenderingError, check_gl
+
+        try:
+            check_gl()
+        except RenderingError as exc:
+            pytest.skip(f"no offscreen OpenGL here: {exc}")
     book = nbformat.read(path, as_version=4)
     index = next(
         i for i, c in enumerate(book.cells) if "parameters" in c.metadata.get("tags", [])
