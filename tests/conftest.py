@@ -5,6 +5,8 @@ Plain helpers and constants (``random_state``, ``build_run``, ``SQUARE``, ...) a
 
 from __future__ import annotations
 
+import os
+
 import helpers
 import pytest
 
@@ -30,3 +32,20 @@ def planar6():
 @pytest.fixture(scope="session")
 def chain9():
     return pb.Robot.from_urdf_string(spatial_chain_urdf(9), "camera", name="chain9")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels_in_the_cache():
+    """Compile (or load) numba's kernels once, before any test: the command-line tests start
+    fresh processes under a deadline, which must then load the cache, not compile into it
+    (a minute on a clean clone). Runs Sim. I briefly in both loops (the compiled closed loop,
+    and the sampled loop with its compiled pose fit)."""
+    from pbvs_redundant.compiled.jit import AVAILABLE
+
+    if not AVAILABLE:
+        return
+    from pbvs_redundant.experiments.build import simulate
+
+    config = os.path.join(helpers.ROOT, "configs", "paper_sim1_obstacle.yaml")
+    simulate(config, ["simulation.duration=0.01"])
+    simulate(config, ["simulation.duration=0.01", "simulation.mode=sampled"])
