@@ -178,3 +178,10 @@ def test_the_adaptive_step_is_the_same_compiled_and_numpy():
         assert np.max(np.abs(tau_c - tau_n)) <= 1e-9 * max(1.0, np.max(np.abs(tau_n)))
         assert np.max(np.abs(rate_c - rate_n)) <= 1e-9 * max(1.0, np.max(np.abs(rate_n)))
         assert np.max(np.abs(acc_c - acc_n)) <= 1e-9 * max(1.0, np.max(np.abs(acc_n)))
+
+
+def test_links_of_one_body_or_the_base_are_refused_by_name():
+    with pytest.raises(ConfigError, match=r"adaptation\.links: panda_link7 and panda_hand are one rigid body"):
+        build_experiment(PANDA, ["simulation.duration=0.01", "adaptation={links: [panda_link7, panda_hand]}"])
+    with pytest.raises(ConfigError, match=r"adaptation\.links: .*fixed base"):
+        build_experiment(PANDA, ["simulation.duration=0.01", "adaptation={links: [panda_link0]}"])

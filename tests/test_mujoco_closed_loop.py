@@ -172,3 +172,10 @@ def test_a_payload_weighs_the_same_in_both_engines():
     nominal = _run("panda_tracking.yaml", "mujoco")
     assert np.max(np.abs(pinocchio["q"] - mujoco["q"])) <= AGREEMENT
     assert np.max(np.abs(nominal["q"] - mujoco["q"])) > 1e-3
+
+
+def test_a_mujoco_arm_stepping_another_dt_is_refused():
+    robot = pb.Robot.from_urdf(PLANAR_URDF, "camera", task_axes=["vx", "vy", "wz"])
+    arm = build_mujoco_arm(robot, timestep=2e-3)
+    with pytest.raises(pb.StateError, match=r"mujoco_arm steps 0.002 s, the simulation dt = 0.001 s"):
+        build_run(robot, [0.35, 0.52, 0.35, 0.0], optical_axis="-z", mode="sampled", mujoco_arm=arm)

@@ -198,3 +198,12 @@ def test_video_needs_the_rendered_camera(tmp_path, capsys):
         ["run", os.path.join(ROOT, "configs", "panda_mujoco.yaml"), "--out", str(tmp_path), "--video", "--quiet"]
     )
     assert code == 2 and "--video" in capsys.readouterr().err
+
+
+def test_each_run_frees_its_gl_context_and_a_second_run_is_the_same():
+    experiment = build_experiment(CAMERA, [*SMALL, "simulation.duration=0.2"])
+    first = experiment.run()
+    assert experiment.simulation.view.renderer is None  # closed after the run
+    second = experiment.run()
+    assert np.array_equal(first["q"], second["q"])
+    assert np.array_equal(first["frame_features"], second["frame_features"])

@@ -46,14 +46,19 @@ INERTIA_DIAGONAL = [DYNAMIC_PARAMETERS.index(k) for k in ("I_xx", "I_yy", "I_zz"
 INERTIA_PRODUCTS = [DYNAMIC_PARAMETERS.index(k) for k in ("I_xy", "I_xz", "I_yz")]
 #: ``adaptation.links`` words: the body that carries the camera (and a tool or payload), or all.
 ADAPTED_LINKS = ("payload", "all")
-#: The length scale of the default gain's weights [m]: a first moment is a mass times a lever
-#: of this order, an inertia a mass times its square (links of the shipped arms: 0.1-0.5 m).
+#: The length scale of the default gain's weights [m] (links of the shipped arms: 0.1-0.5 m).
 LEVER = 0.1
 
 
 def default_gain_weights() -> np.ndarray:
     """Gamma's weights (10,) per body: 1 on the mass [kg], LEVER on the first moments [kg m],
-    LEVER^2 on the inertias [kg m^2], so a gain moves each parameter by the same relative amount."""
+    LEVER^2 on the inertias [kg m^2].
+
+    A choice checked by measurement (configs/sweep_adaptive.yaml), not a units argument: the
+    rate of theta_i is Gamma_i (Y^T s)_i with Y_i in torque / [theta_i], so equal relative
+    rates would need Gamma_i ~ [theta_i]^2, i.e. weights (1, LEVER^2, LEVER^4). These weights
+    adapt the first moments and inertias faster than that, which the payload and mass-error
+    runs converge with; the other choice is not measured."""
     weights = np.empty(PARAMETERS_PER_BODY)
     weights[MASS] = 1.0
     weights[FIRST_MOMENTS] = LEVER

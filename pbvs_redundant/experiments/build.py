@@ -76,6 +76,9 @@ class Experiment:
             if exc.result is not None:
                 _annotate(exc.result, self.config)
             raise
+        finally:
+            if self.simulation.view is not None:  # a GL context per run, not per process
+                self.simulation.view.close()
         return _annotate(result, self.config)
 
 
@@ -165,7 +168,18 @@ def build_adaptation(spec, robot: Robot):
             raise ConfigError(
                 f"adaptation.links: {unknown} are not links of {robot.name}; links: {sorted(bodies)}"
             )
-        joints = sorted({bodies[name] for name in spec.links})
+        by_joint: dict[int, list[str]] = {}
+        for name in spec.links:
+            by_joint.setdefault(bodies[name], []).append(name)
+        shared = [names for names in by_joint.values() if len(names) > 1]
+        if shared:
+            raise ConfigError(
+                f"adaptation.links: {' and '.join(shared[0])} are one rigid body of the model (fixed to "
+                f"joint {model.names[bodies[shared[0][0]]]}, 10 parameters in all): give one of them"
+            )
+        joints = sorted(by_joint)
+    if any(j < 1 for j in joints):
+        raise ConfigError(f"adaptation.links: {spec.links} include the fixed base, which never moves: leave it out")
     with wrap_errors("adaptation.gain"):
         return ParameterAdaptation(robot, joints, spec.gain)
 
@@ -283,7 +297,7 @@ def check_marker_in_view(view, robot: Robot, q0, object_pose) -> None:
         raise ConfigError(
             "target.marker: the marker is not detected in the image rendered at q0 (target at "
             f"{np.round(object_pose.translation, 3).tolist()} m in the camera frame); bring it "
-            "nearer, make it larger (size) or put it inside the image"
+            "nearer, make it larger (size), put it inside the image, or move an occluder that hides it at t = 0"
         )
 
 
@@ -372,6 +386,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
                 ctrl.condition_limit,
             )
     else:
+        adaptation = build_adaptation(cfg.adaptation, robot)
         with wrap_errors("secondary.gain"):
             controller = PassivityController(
                 robot,
@@ -383,7 +398,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
                 secondary.gain,
                 ctrl.condition_limit,
                 secondary_direction=getattr(secondary, "direction", "projected"),
-                adaptation=build_adaptation(cfg.adaptation, robot),
+                adaptation=adaptation,
             )
     with wrap_errors("robot.q0"):
         # The controllers' own test of cond(J_b) against their limit, at the start posture.

@@ -53,8 +53,9 @@ APPLIES_TOLERANCE = 1e-6
 #: it (4e-2 for the sampled loop, 6e-3 with the linearized image estimate on the Panda, 0.4
 #: with masses 20 % off).
 ENERGY_TOLERANCE = 1e-4
-#: The key of metrics.json that holds ``L2Gain.metrics``: one mapping, so that the sweep
-#: summary's list of top-level numeric metrics (batch/sweep.py ``metric_names``) is unchanged.
+#: The key of metrics.json that holds ``L2Gain.metrics``, the whole record in one mapping; its
+#: two headline numbers are also top-level metrics (``HEADLINE_METRICS``, which the sweep
+#: summary knows: batch/sweep.py ``metric_names``).
 METRICS_KEY = "l2_gain"
 
 

@@ -492,7 +492,8 @@ class CameraConfig(Section):
         Field(
             description="sampled mode: standard deviation of Gaussian noise on each image "
             "coordinate [m] (with 6.9 um pixels, `7e-6` is one pixel), seeded by "
-            "`simulation.seed`; needs `estimator.type: image`"
+            "`simulation.seed`; needs `estimator.type: image`; with the rendered camera it is added "
+            "to the detected corners"
         ),
     ] = 0.0
     latency_compensation: Annotated[
@@ -1182,7 +1183,7 @@ SAMPLED_CAMERA_KEYS = {
     "lighting": [],
 }
 #: Camera keys that act only with ``camera.model: rendered``, with the value that means "not used".
-RENDERED_CAMERA_KEYS = {"exposure_noise": 0.0, "lighting": [], "pixel_size": None}
+RENDERED_CAMERA_KEYS = {"exposure_noise": 0.0, "lighting": [], "pixel_size": None, "resolution": DEFAULT_RESOLUTION}
 
 #: Sections that may be left out (or given empty): each takes its defaults.
 _OPTIONAL_SECTIONS = ("camera", "target", "estimator", "controller", "secondary", "obstacles",
@@ -1304,7 +1305,7 @@ class ExperimentConfig(Section):
             )
         if cam.model != "rendered":
             for key, unused in RENDERED_CAMERA_KEYS.items():
-                if getattr(cam, key) != unused:
+                if getattr(cam, key) != unused:  # (a resolved config writes the defaults back)
                     raise Invalid("acts only with camera.model: rendered", ("camera", key))
             if self.occluders:
                 raise Invalid("occluders are drawn only by camera.model: rendered", ("occluders",))
@@ -1315,16 +1316,16 @@ class ExperimentConfig(Section):
                     "(e.g. {family: tag36h11, id: 0, size: 0.1})",
                     ("target", "marker"),
                 )
-            if cam.image_size is not None and cam.pixel_size is not None:
-                width, height = (cam.pixel_size * r for r in cam.resolution)
+            if cam.image_size is not None:
+                width, height = (cam.sensor_pixel_size() * r for r in cam.resolution)
                 consistent = math.isclose(width, cam.image_size[0], rel_tol=1e-6) and math.isclose(
                     height, cam.image_size[1], rel_tol=1e-6
                 )
                 if not consistent:
                     raise Invalid(
-                        f"camera.resolution {cam.resolution} px of {cam.pixel_size:g} m make a "
+                        f"camera.resolution {cam.resolution} px of {cam.sensor_pixel_size():g} m make a "
                         f"{width:.6g} x {height:.6g} m sensor, not {cam.image_size}; give image_size "
-                        "or pixel_size, or both consistent",
+                        "with the resolution's aspect, or pixel_size instead",
                         ("camera", "image_size"),
                     )
         needs = [key for key, on in (("plant.engine: mujoco", plant.engine == "mujoco"),

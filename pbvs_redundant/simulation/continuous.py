@@ -157,6 +157,13 @@ class Simulation:
         if (mujoco_arm is not None or view is not None or torque_limits is not None) and mode != "sampled":
             what = "mujoco_arm" if mujoco_arm is not None else "view" if view is not None else "torque_limits"
             raise StateError(f"{what} needs mode='sampled' (the law every control_period, its torque held)")
+        if mujoco_arm is not None:
+            step = float(mujoco_arm.model.opt.timestep)
+            if abs(step - self.dt) > 1e-12 * self.dt:
+                raise StateError(
+                    f"mujoco_arm steps {step:g} s, the simulation dt = {self.dt:g} s: build it with "
+                    "build_mujoco_arm(..., timestep=dt)"
+                )
         self.torque_limits = TorqueLimits(torque_limits, robot.nv)
         self.velocity_limit = float(velocity_limit)
         self.energy_factor = float(energy_factor)

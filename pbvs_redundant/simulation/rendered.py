@@ -127,7 +127,8 @@ class RenderedView:
         self.lighting = sorted((float(t), float(s)) for t, s in lighting)
         self.seed = int(seed)
         self.keep_frames = bool(keep_frames)
-        self.renderer = CameraRenderer(arm.model, intrinsics, camera=EYE_CAMERA)
+        self._renderer_class = CameraRenderer
+        self.renderer = CameraRenderer(arm.model, intrinsics, camera=EYE_CAMERA)  # checks the camera now
         self.detector = MarkerDetector(marker, intrinsics)
         self.sign = 1.0 if intrinsics.optical_axis == "+z" else -1.0
         self.reset()
@@ -158,6 +159,8 @@ class RenderedView:
                 park(model, data, occluder_name(i))
             else:
                 set_mocap_pose(model, data, occluder_name(i), camera_pose * pose)
+        if self.renderer is None:  # closed after a run: a GL context again
+            self.renderer = self._renderer_class(self.model, self.intrinsics, camera=EYE_CAMERA)
         image = self.renderer.render(data)  # runs MuJoCo's kinematics on data first
         return self._expose(t, image)
 
@@ -234,4 +237,7 @@ class RenderedView:
         )
 
     def close(self) -> None:
-        self.renderer.close()
+        """Free the GL context (the next image starts a new one)."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
