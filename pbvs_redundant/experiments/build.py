@@ -301,6 +301,19 @@ def check_marker_in_view(view, robot: Robot, q0, object_pose) -> None:
         )
 
 
+def build_gains(spec, n: int) -> Gains:
+    """K_xi, K_c, K_e, W_c, W_e of ``controller`` for an arm of n joints."""
+    return Gains.create(
+        n,
+        K_xi=spec.K_xi,
+        K_c=spec.K_c,
+        K_e=spec.K_e,
+        W_c=spec.W_c,
+        W_e=spec.W_e,
+        inertia_shaped=spec.inertia_shaped_damping,
+    )
+
+
 def build_disturbance(spec, n: int) -> Callable[[float], np.ndarray] | None:
     """tau_d(t) (n,) [N m] of ``disturbance``: constant or step on [start, end), or a sinusoid."""
     if spec.type == "none":
@@ -356,15 +369,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
             estimator = ExactEstimator(camera, points)
     ctrl = cfg.controller
     with wrap_errors("controller"):
-        gains = Gains.create(
-            robot.n,
-            K_xi=ctrl.K_xi,
-            K_c=ctrl.K_c,
-            K_e=ctrl.K_e,
-            W_c=ctrl.W_c,
-            W_e=ctrl.W_e,
-            inertia_shaped=ctrl.inertia_shaped_damping,
-        )
+        gains = build_gains(ctrl, robot.n)
     secondary = cfg.secondary
     objective = build_objective(secondary, robot)
     reference = pose(cfg.reference)

@@ -352,7 +352,7 @@ def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
         robot: The controller's model of the run (``Experiment.robot``); built from the
             config when None.
     """
-    from .build import build_disturbance, build_motion, build_robot
+    from .build import build_disturbance, build_gains, build_motion, build_robot
     from .config import validate_config
 
     raw = result.metadata.get("config")
@@ -369,16 +369,7 @@ def l2_gain_metrics(result: Result, robot: Robot | None = None) -> dict:
         return {}
     if robot is None:
         robot = build_robot(cfg)
-    ctrl = cfg.controller
-    gains = Gains.create(
-        robot.n,
-        K_xi=ctrl.K_xi,
-        K_c=ctrl.K_c,
-        K_e=ctrl.K_e,
-        W_c=ctrl.W_c,
-        W_e=ctrl.W_e,
-        inertia_shaped=ctrl.inertia_shaped_damping,
-    )
+    gains = build_gains(cfg.controller, robot.n)
     disturbance = build_disturbance(cfg.disturbance, robot.nv)
     motion = build_motion(cfg.target.motion) if moving else None
     gain = l2_gain(result, robot, gains, disturbance, motion).metrics()
