@@ -518,17 +518,27 @@ class Payload:
     radius: float
 
 
-def _add_payload(spec: mujoco.MjSpec, robot: Robot, payload: Payload, where: str) -> None:
-    """A massive body welded to the link the camera frame is fixed to."""
+def _camera_links(robot: Robot):
+    """(link name, the camera frame's pose in the link) for each URDF link the camera frame is
+    fixed to: the camera frame itself if it is a link, then every link moved by its joint.
+
+    A URDF link is a Pinocchio BODY frame and a MuJoCo body of the same name.
+    """
     frames = robot.model.frames
     camera = frames[robot.camera_frame_id]
     candidates = [camera] if camera.type == pin.FrameType.BODY else []
     candidates += [f for f in frames if f.type == pin.FrameType.BODY and f.parentJoint == camera.parentJoint]
     for frame in candidates:
-        body = spec.body(frame.name)
+        yield frame.name, frame.placement.inverse() * camera.placement
+
+
+def _add_payload(spec: mujoco.MjSpec, robot: Robot, payload: Payload, where: str) -> None:
+    """A massive body welded to the link the camera frame is fixed to."""
+    for name, camera_in_link in _camera_links(robot):
+        body = spec.body(name)
         if body is None:
             continue
-        centre = (frame.placement.inverse() * camera.placement).act(np.asarray(payload.position, dtype=float))
+        centre = camera_in_link.act(np.asarray(payload.position, dtype=float))
         child = body.add_body(name="payload", pos=centre)
         child.ipos = [0.0, 0.0, 0.0]  # the centre of mass at the body's origin (else the compiler copies pos)
         child.mass = float(payload.mass)
@@ -539,18 +549,10 @@ def _add_payload(spec: mujoco.MjSpec, robot: Robot, payload: Payload, where: str
 
 
 def _camera_body(model: mujoco.MjModel, robot: Robot, where: str) -> tuple[str, np.ndarray]:
-    """The MuJoCo body the camera frame is fixed to, and the frame's pose in it (4, 4).
-
-    A URDF link is a Pinocchio BODY frame and a MuJoCo body of the same name; the camera
-    frame is fixed to every BODY frame moved by the same Pinocchio joint.
-    """
-    frames = robot.model.frames
-    camera = frames[robot.camera_frame_id]
-    candidates = [camera] if camera.type == pin.FrameType.BODY else []
-    candidates += [f for f in frames if f.type == pin.FrameType.BODY and f.parentJoint == camera.parentJoint]
-    for frame in candidates:
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame.name) >= 0:
-            return frame.name, (frame.placement.inverse() * camera.placement).homogeneous
+    """The MuJoCo body the camera frame is fixed to, and the frame's pose in it (4, 4)."""
+    for name, camera_in_link in _camera_links(robot):
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) >= 0:
+            return name, camera_in_link.homogeneous
     raise ModelError(f'the camera frame "{robot.camera_frame}" of {where} is fixed to no body of its MuJoCo model')
 
 
