@@ -314,6 +314,11 @@ class Robot:
                 q[part] /= norm
         return q
 
+    def inertia_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of (19), both triangles (n, n), on a scratch Data (the dynamics views untouched)."""
+        M = pin.crba(self.model, self._scratch, q)
+        return np.triu(M) + np.triu(M, 1).T
+
     def check_inertia_matrix(self, q: np.ndarray, name: str = "q") -> None:
         """Refuse a configuration where the joint inertia matrix M(q) of (19) is singular.
 
@@ -321,9 +326,7 @@ class Robot:
         coaxial with the first joint under a massless base link): the message names the joints
         of each such null vector of M.
         """
-        M = pin.crba(self.model, self._scratch, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        eigenvalues, vectors = np.linalg.eigh(M)
+        eigenvalues, vectors = np.linalg.eigh(self.inertia_matrix(q))
         scale = max(float(eigenvalues[-1]), 0.0)
         singular = eigenvalues <= SINGULAR_INERTIA_RTOL * scale
         if not np.any(singular):

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
 
 from ..exceptions import DivergenceError
 
@@ -40,7 +39,6 @@ class AdaptationRun:
         self.theta = adaptation.estimate.copy()
         plant = sim.plant
         self.theta_true = plant.dynamic_parameters()[adaptation.columns]
-        self._plant_data = plant.model.createData()
         self._limit = ESTIMATE_LIMIT * max(float(np.max(np.abs(self.theta_true))), 1.0)
         self.rows: list[np.ndarray] = []
         self.parameter_storage: list[float] = []
@@ -61,8 +59,7 @@ class AdaptationRun:
         """V_a from the controller's V (27) at q: its kinetic term with the plant's M, plus the
         parameter term at the current theta_hat."""
         s = out.joint_velocity_error
-        M = pin.crba(self.sim.plant.model, self._plant_data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = self.sim.plant.inertia_matrix(q)
         return V - out.kinetic_storage + 0.5 * float(s @ M @ s) + self.adaptation.storage(self.theta, self.theta_true)
 
     def advance(self, theta: np.ndarray, t: float) -> None:

@@ -470,9 +470,7 @@ class Simulation:
         1/2 lambda_max(M(q0)) (velocity_limit^2 / energy_factor); the speed test catches
         what lies beyond.
         """
-        data = self.plant.model.createData()
-        M = pin.crba(self.plant.model, data, self.q0)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = self.plant.inertia_matrix(self.q0)
         # Without a speed test (an infinite limit) the floor still needs a speed: the default's.
         speed = self.velocity_limit if math.isfinite(self.velocity_limit) else DEFAULT_VELOCITY_LIMIT
         return 0.5 * float(np.linalg.eigvalsh(M)[-1]) * speed**2 / self.energy_factor
