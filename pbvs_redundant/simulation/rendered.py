@@ -111,10 +111,7 @@ class RenderedView:
         import mujoco
 
         from ..vision.detect import MarkerDetector
-        from ..vision.gl import check_gl
-        from ..vision.render import CameraRenderer
 
-        check_gl()
         self.arm = arm
         self.model = arm.model
         self.data = mujoco.MjData(arm.model)
@@ -127,8 +124,8 @@ class RenderedView:
         self.lighting = sorted((float(t), float(s)) for t, s in lighting)
         self.seed = int(seed)
         self.keep_frames = bool(keep_frames)
-        self._renderer_class = CameraRenderer
-        self.renderer = CameraRenderer(arm.model, intrinsics, camera=EYE_CAMERA)  # checks the camera now
+        self.renderer = None
+        self._open_renderer()  # now: a missing camera or GL is an error before any run
         self.detector = MarkerDetector(marker, intrinsics)
         self.sign = 1.0 if intrinsics.optical_axis == "+z" else -1.0
         self.reset()
@@ -160,7 +157,7 @@ class RenderedView:
             else:
                 set_mocap_pose(model, data, occluder_name(i), camera_pose * pose)
         if self.renderer is None:  # closed after a run: a GL context again
-            self.renderer = self._renderer_class(self.model, self.intrinsics, camera=EYE_CAMERA)
+            self._open_renderer()
         image = self.renderer.render(data)  # runs MuJoCo's kinematics on data first
         return self._expose(t, image)
 
@@ -235,6 +232,12 @@ class RenderedView:
             median_feature_error_px=float(np.median(errors)) if errors.size else nan,
             max_feature_error_px=float(np.max(errors)) if errors.size else nan,
         )
+
+    def _open_renderer(self) -> None:
+        """Start the eye camera's renderer (it chooses and checks the GL backend)."""
+        from ..vision.render import CameraRenderer
+
+        self.renderer = CameraRenderer(self.model, self.intrinsics, camera=EYE_CAMERA)
 
     def close(self) -> None:
         """Free the GL context (the next image starts a new one)."""
