@@ -184,13 +184,14 @@ def build_adaptation(spec, robot: Robot):
         return ParameterAdaptation(robot, joints, spec.gain)
 
 
-def sensor_size(cam):
-    """The sensor (width, height) [m]: ``camera.image_size``, or for the rendered camera its
-    resolution times its pixel size (so features leave the image where the pixels end)."""
+def build_intrinsics(cam):
+    """The pixel intrinsics of the rendered camera (``vision.intrinsics.Intrinsics``), or None."""
     if cam.model != "rendered":
-        return cam.image_size
-    pixel = cam.sensor_pixel_size()
-    return [pixel * cam.resolution[0], pixel * cam.resolution[1]]
+        return None
+    from ..vision.intrinsics import Intrinsics
+
+    with wrap_errors("camera"):
+        return Intrinsics(cam.focal_length, cam.sensor_pixel_size(), cam.resolution, cam.optical_axis)
 
 
 def build_marker(cfg):
@@ -229,7 +230,7 @@ def build_torque_limits(spec, robot: Robot):
     return np.asarray(spec, dtype=float)
 
 
-def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
+def build_mujoco(cfg, robot: Robot, obstacles, marker, intrinsics, mass_scale: float):
     """(the MuJoCo arm as plant or None, the rendered view or None) of ``plant`` and ``camera``.
 
     The MuJoCo plant and the rendered camera share one compiled model: the arm from its URDF,
@@ -245,12 +246,8 @@ def build_mujoco(cfg, robot: Robot, obstacles, marker, mass_scale: float):
         import_mujoco()  # an unusable MUJOCO_GL is refused here, in one line
     from ..physics.mujoco_model import Payload, build_mujoco_arm
 
-    intrinsics = scene = None
+    scene = None
     if rendered:
-        from ..vision.intrinsics import Intrinsics
-
-        with wrap_errors("camera"):
-            intrinsics = Intrinsics(cam.focal_length, cam.sensor_pixel_size(), cam.resolution, cam.optical_axis)
         occluders = [Occluder(o.size, o.depth, o.start, o.end, o.start_offset, o.end_offset) for o in cfg.occluders]
         scene = scene_parts(marker, intrinsics, occluders)
     engine = plant.engine == "mujoco"
@@ -354,8 +351,12 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     robot = build_robot(cfg)
     cam = cfg.camera
     marker = build_marker(cfg)
+    intrinsics = build_intrinsics(cam)
     with wrap_errors("camera"):
-        camera = PinholeCamera(cam.focal_length, cam.optical_axis, sensor_size(cam))
+        # The rendered camera's sensor is its pixels: features leave the image where they end.
+        camera = intrinsics.pinhole() if intrinsics is not None else PinholeCamera(
+            cam.focal_length, cam.optical_axis, cam.image_size
+        )
     with wrap_errors("target.marker" if marker is not None else "target.points"):
         if marker is not None:
             points = check_feature_points(marker_points(marker, facing_for(cam.optical_axis)))
@@ -426,7 +427,7 @@ def build_experiment(config, overrides: Iterable[str] | None = None) -> Experime
     sim = cfg.simulation
     mass_scale = cfg.plant.mass_scale * cfg.robot.plant_mass_scale  # one of them is 1 (validated)
     plant = build_plant(robot, mass_scale, cfg.plant.payload)
-    mujoco_arm, view = build_mujoco(cfg, robot, obstacles, marker, mass_scale)
+    mujoco_arm, view = build_mujoco(cfg, robot, obstacles, marker, intrinsics, mass_scale)
     if view is not None:
         check_marker_in_view(view, robot, q0, object_pose)
     with wrap_errors("simulation"):
