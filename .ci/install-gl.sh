@@ -16,17 +16,5 @@ if have "libOSMesa.so"; then
     exit 0
 fi
 
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then
-    if command -v sudo >/dev/null 2>&1; then
-        SUDO="sudo"
-    else
-        echo "install-gl: not root and no sudo; install libegl1 libgl1-mesa-dri (or libosmesa6) by hand" >&2
-        exit 1
-    fi
-fi
-
-export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update
-$SUDO apt-get install -y --no-install-recommends libegl1 libgl1-mesa-dri libegl-mesa0 \
-    || $SUDO apt-get install -y --no-install-recommends libosmesa6
+HERE="$(dirname "$0")"
+bash "$HERE/apt-install.sh" libegl1 libgl1-mesa-dri libegl-mesa0 || bash "$HERE/apt-install.sh" libosmesa6
