@@ -237,6 +237,7 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
     extrema = result.run_extrema()
     motion = _motion(result)
     if motion.get("type", "static") != "static":
+        true_errors = result.tracking_errors()  # once, for both windows
         stop = _stop_time(motion)
         end = float(t[-1]) if len(t) else 0.0
         stop = end if stop is None else min(float(stop), end)
@@ -245,10 +246,10 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
             errors = np.linalg.norm(np.asarray(result["e_c"])[moving], axis=1)
             out["max_control_error_while_moving"] = float(np.max(errors))
             out["tracking_window"] = [float(settling_time), stop]
-            out.update(_true_errors(result, moving, "while_moving"))
+            out.update(_true_errors(true_errors, moving, "while_moving"))
         rest = (t > stop) & (t >= end - REST_WINDOW)
         if stop < end - REST_WINDOW and np.any(rest):
-            out.update(_true_errors(result, rest, "at_rest"))
+            out.update(_true_errors(true_errors, rest, "at_rest"))
     if "joint_limit_distance" in result:
         closest = extrema.get("min_joint_limit_distance", float("nan"))
         out["joint_limits_violated"] = bool(closest < 0.0) if closest == closest else None  # None: not known
@@ -258,10 +259,10 @@ def tracking_metrics(result: Result, settling_time: float = SETTLING_TIME) -> di
     return out
 
 
-def _true_errors(result: Result, window: np.ndarray, label: str) -> dict:
-    """Peak and RMS of the true tracking error g_d^-1 g_co (position [m], angle [rad]) over
-    the samples of ``window``, keyed ``..._<label>``."""
-    errors = result.tracking_errors()
+def _true_errors(errors, window: np.ndarray, label: str) -> dict:
+    """Peak and RMS of the true tracking error g_d^-1 g_co (``Result.tracking_errors``:
+    position [m], angle [rad]; None without a reference) over the samples of ``window``,
+    keyed ``..._<label>``."""
     if errors is None:
         return {}
     out = {}
